@@ -8,8 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import waveman.train.classifier as classifier
+from waveman.evaluate import crossdistance as cd
 from waveman.evaluate.crossdistance import cross_distance
 from waveman.io.dataset import open_dataset
+from waveman.train.augment import AugmentConfig
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "mhomeges"
 PUSH = FIX / "longGes_1.2m" / "806" / "point_806_1.2m_push.csv.gz"
@@ -94,3 +97,68 @@ def test_bad_input_is_named_before_training(folder, tmp_path):
     with pytest.raises(ValueError, match="same folder"):
         cross_distance(folder, other, tmp_path / "o", test_distances=[3.0], leave_one_distance_out=True, **FAST)
     assert not (tmp_path / "o" / "jobs").exists()
+
+
+@pytest.fixture(scope="module")
+def small_folder(tmp_path_factory):
+    return _folder(tmp_path_factory.mktemp("mh_small"), [
+        ("1.2", "806", "push", PUSH), ("1.2", "806", "down", DOWN), ("3", "806", "push", PUSH),
+        ("3", "806", "down", DOWN), ("3", "810", "push", PUSH), ("3", "810", "down", DOWN)])
+
+
+# -- training options (augmentation of the aligned pipeline) --------------------------------------
+
+def test_train_options_per_method_and_mode():
+    assert cd.train_options("ours") == {}  # the default is plain training
+    ours = cd.train_options("ours", "augmented")
+    assert ours == cd.MHOMEGES_TRAIN["ours"] and ours is not cd.MHOMEGES_TRAIN["ours"]
+    assert AugmentConfig.from_dict(ours["augment"]).active  # valid options, and they do something
+    assert cd.train_options("baseline", "augmented") == {}  # raw room-scale windows: not augmented
+    assert cd.train_options("ours", "plain") == {}
+    with pytest.raises(ValueError, match="training"):
+        cd.train_options("ours", "fancy")
+
+
+def test_train_config_keeps_the_preset_and_explicit_epochs():
+    opts = cd.train_options("ours", "augmented")
+    q = cd.train_config("ours", "quick", None, 3, opts)
+    assert q.epochs == classifier.PRESETS["quick"]["train"]["epochs"] and q.seed == 3
+    assert q.augment == opts["augment"] and q.method == "ours" and q.attention == "dbca" and q.enhance
+    assert cd.train_config("ours", "full", None, 0, opts).epochs == 70
+    assert cd.train_config("ours", "quick", 5, 0, opts).epochs == 5
+    plain = cd.train_config("ours", "full", None, 1, {})
+    assert plain == classifier.TrainConfig.for_method("ours", epochs=70, seed=1)
+
+
+def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, tmp_path, monkeypatch):
+    folder = small_folder
+    seen = {}
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        seen[kw["method"]] = kw.get("train_config")
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    out = tmp_path / "cd"
+    with pytest.raises(ValueError, match="training"):
+        cd.cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], training="x", **FAST)
+    res = cd.cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], holdout_users=["810"],
+                            training="augmented", **FAST)
+    assert seen["baseline"] is None  # the plain call, as before
+    cfg = seen["ours"]
+    assert cfg.augment == cd.MHOMEGES_TRAIN["ours"]["augment"] and cfg.epochs == 1 and cfg.seed == 0
+    assert res["train_options"] == {"baseline": {}, "ours": cd.MHOMEGES_TRAIN["ours"]}
+    ours_job = json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())
+    base_job = json.loads((out / "jobs" / "baseline__s0__fixed" / "result.json").read_text())
+    assert ours_job["settings"]["train"] == cd.MHOMEGES_TRAIN["ours"]
+    assert "train" not in base_job["settings"]  # plain jobs keep the settings they were saved with
+    report = (out / "report.md").read_text()
+    assert "Training options" in report and '"augment"' in report
+    # plain training (the default) redoes the augmented job only (its saved settings no longer match)
+    seen.clear()
+    cd.cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], holdout_users=["810"],
+                      **FAST)
+    assert set(seen) == {"ours"} and seen["ours"] is None
+    assert "train" not in json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())["settings"]
+    assert "Training options" not in (out / "report.md").read_text()

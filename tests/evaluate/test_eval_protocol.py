@@ -1,5 +1,7 @@
 """The cross-position protocol's job list, splits and scoring (no training)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,29 @@ def test_score_counts_what_the_predictions_say():
     assert r.reject_rate == pytest.approx(2 / 3) and r.random_mean == 1.0
     m = np.array(r.confusion["matrix"])
     assert m.sum() == 50 and m.trace() == 47
+
+
+def test_score_separates_declined_from_confused_gestures():
+    # unseen-position gestures answered "none" are counted, and the gesture-only answer (the most
+    # probable gesture, "none" left out) is scored from the saved probabilities
+    meta = _meta()
+    job = P.Job(("P1",), "baseline", 0)
+    tr, te = P.split_rows(meta, job.train)
+    true = meta["label"][te].astype(str)
+    classes = np.array(sorted(set(true.tolist()) | {"none"}))
+    ci = {c: i for i, c in enumerate(classes)}
+    prob = np.full((len(te), len(classes)), 0.01)
+    prob[np.arange(len(te)), [ci[t] for t in true]] = 0.3  # the right gesture second ...
+    pos, kind = meta["position"][te], meta["kind"][te]
+    unseen = np.flatnonzero((kind == "gesture") & (pos != "P1") & np.isin(pos, P.POSITIONS))
+    declined = unseen[::2]
+    prob[declined, ci["none"]] = 0.6                        # ... behind "none" for half of them
+    pred = classes[prob.argmax(1)]
+    r = P.score(job, meta, {"index": te, "true": true, "pred": pred, "prob": prob, "classes": classes})
+    assert r.unseen_none_rate == pytest.approx(len(declined) / len(unseen))
+    assert r.unseen_mean < 0.6 and r.unseen_mean_gesture_only == pytest.approx(1.0)
+    without = P.score(job, meta, {"index": te, "true": true, "pred": pred})
+    assert math.isnan(without.unseen_mean_gesture_only) and without.unseen_none_rate == r.unseen_none_rate
 
 
 def test_check_dataset_names_the_missing_position():

@@ -86,6 +86,17 @@ def test_numbers_are_what_the_saved_predictions_score(run, tiny):
         unseen = [p for p in P.POSITIONS if p not in job.train]
         if unseen:
             assert row["unseen_mean"] == pytest.approx(np.mean([row["per_position"][p] for p in unseen]))
+    for row in res["tables"]["comparison"]:
+        job = P.Job(P.THREE, row["method"], 0)
+        with np.load(out / "jobs" / job.key / "predictions.npz") as z:
+            idx, cls = z["index"], z["classes"]
+            prob = np.where(cls == "none", -np.inf, z["prob"])
+            g_only = cls[prob.argmax(1)] == z["true"]
+            at = (kind[idx] == "gesture") & ~np.isin(pos[idx], list(P.THREE)) & np.isin(pos[idx], P.POSITIONS)
+            declined = (z["pred"][at] == "none").mean()
+        assert row["unseen_none_rate"] == pytest.approx(declined)
+        assert row["unseen_mean_gesture_only"] == pytest.approx(
+            np.mean([g_only[at & (pos[idx] == p)].mean() for p in ("P2", "P4", "P6")]))
     full = P.Job(P.THREE, "ours", 0)
     with np.load(out / "jobs" / full.key / "predictions.npz") as z:
         rej = kind[z["index"]] == "reject"

@@ -120,7 +120,9 @@ def test_tau_y_switches_projection_off():
 
 def test_denoising_drops_clutter_and_user_position():
     frames = place(CANON, 3.0, math.radians(-25), math.radians(5), noise=4, rng=np.random.default_rng(5))
-    out = align(frames, method="rigid")
+    # CANON is a blob without a hand ahead of an arm, all points equally fast: its centre is what
+    # the fastest-scatterer estimate finds (the default "front" takes the blob's near edge)
+    out = align(frames, AlignConfig(user_estimator="fastest"), method="rigid")
     assert out.usable
     n_in = sum(len(f) for f in frames)
     n_out = sum(len(f) for f in out.frames)
@@ -209,11 +211,12 @@ def _arm_and_hand(distance_m: float, rng, quantum: float = 0.0) -> tuple[list[Po
     return frames, distance_m
 
 
+@pytest.mark.parametrize("estimator", ["front", "fastest"])
 @pytest.mark.parametrize("distance_m", [1.5, 3.0])
-def test_fastest_scatterer_finds_the_hand_ahead_of_the_arm(distance_m):
+def test_user_estimators_find_the_hand_ahead_of_the_arm(distance_m, estimator):
     frames, hand_m = _arm_and_hand(distance_m, np.random.default_rng(3))
-    out = align(frames)
-    assert out.usable and AlignConfig().user_estimator == "fastest"
+    out = align(frames, AlignConfig(user_estimator=estimator))
+    assert out.usable and AlignConfig().user_estimator == "front"
     assert abs(out.user.range_m - hand_m) < 0.03 and abs(out.user.azimuth_deg) < 2 and abs(out.user.elevation_deg) < 2
     # the eq. (rt_centroid) estimate (used by the reprojection) sits behind, in the arm
     assert out.centre.range_m - hand_m > 0.12
@@ -223,13 +226,37 @@ def test_fastest_scatterer_finds_the_hand_ahead_of_the_arm(distance_m):
     assert np.array_equal(rt.points, out.points)
 
 
+def test_front_estimator_holds_when_the_hand_is_missed_in_some_frames():
+    # far away the hand's small RCS is below the threshold in many frames; the fastest point of
+    # such a frame is somewhere on the forearm, behind the hand; the near edge of the moving
+    # cloud still comes from the frames where the hand was seen
+    rng = np.random.default_rng(5)
+    d = 5.0
+    frames = []
+    for f in range(30):
+        fore = np.c_[rng.normal(0, 0.02, 16), rng.uniform(d + 0.05, d + 0.35, 16), rng.normal(0, 0.02, 16)]
+        v = rng.uniform(0.3, 0.9, 16)
+        if f % 3 == 0:  # the hand is seen in every third frame only
+            fore = np.vstack([rng.normal([0.0, d, 0.0], 0.02, (4, 3)), fore])
+            v = np.r_[rng.uniform(1.4, 1.6, 4), v]
+        frames.append(PointCloud.from_xyz(*fore.T, v, np.ones(len(v)), frame_index=f, timestamp=0.05 * f))
+    front = align(frames).user
+    fastest = align(frames, AlignConfig(user_estimator="fastest")).user
+    assert 0 < front.range_m - d < 0.6 * (fastest.range_m - d), (front.range_m, fastest.range_m)
+    assert fastest.range_m - d > 0.1
+    assert abs(front.azimuth_deg) < 2 and abs(front.elevation_deg) < 2
+    with pytest.raises(ConfigError, match="align.user_range_quantile"):
+        AlignConfig(user_range_quantile=1.5)
+
+
 def test_fastest_scatterer_ties_share_the_vote():
     # Doppler quantised so hand and arm tie at the top speed in some frames: the estimate is the
     # mean over the tied points, whatever their storage order (range order would pick the last)
     frames, hand_m = _arm_and_hand(2.0, np.random.default_rng(4), quantum=0.356)
-    a = align(frames).user
+    cfg = AlignConfig(user_estimator="fastest")
+    a = align(frames, cfg).user
     rev = [f.select(np.arange(len(f))[::-1]) for f in frames]
-    b = align(rev).user
+    b = align(rev, cfg).user
     assert a.range_m == pytest.approx(b.range_m, abs=1e-9)
     assert abs(a.range_m - hand_m) < 0.05
 

@@ -21,6 +21,8 @@ def test_features_command_writes_figures_and_numbers(tmp_path):
             assert v > s["correlation_vs_P1"]["raw"][g][p], (g, p)
     for k in ("IGD", "CentroidSpread", "CSI"):
         assert s["metrics"]["aligned"][k] < s["metrics"]["raw"][k]
+        # the same on the plotted t-SNE manifold
+        assert 0 <= s["metrics_manifold"]["aligned"][k] < s["metrics_manifold"]["raw"][k] <= 1
     for p, e in s["position_error"].items():
         assert e["range_m"] < 0.05 and e["azimuth_deg"] < 2 and e["elevation_deg"] < 2, (p, e)
     assert len(s["channel_triples"]) == 35
@@ -37,7 +39,7 @@ def test_features_sweep(tmp_path):
                  "--weight", "amplitude"]) == 0
     s = json.loads((out / "features.json").read_text())
     assert s["weight"] == "amplitude" and len(s["sweep"]) >= 15
-    assert sum(r["default"] for r in s["sweep"]) == 6  # one default row per swept parameter
+    assert sum(r["default"] for r in s["sweep"]) == 8  # one default row per swept parameter
 
 
 def test_features_command_bad_input(tmp_path, capsys):
@@ -83,7 +85,14 @@ def test_features_command_reads_mhomeges(tmp_path):
     assert s["samples"] == 2 * 2 * 3 and s["usable_fraction"] == 1.0
     assert s["dataset"]["distances"] == [1.2, 2.55] and s["reference_position"] == "1.2m"
     assert set(s["correlation_vs_P1"]["raw"]["push"]) == {"2.55m"}
-    for p, d in (("1.2m", 1.2), ("2.55m", 2.55)):  # the range estimate tracks the folder distance
-        assert abs(s["position_error"][p]["range_bias_m"]) < 0.05, s["position_error"][p]
-        assert set(s["user_estimators"]) == {"user", "centre"} and "motion" not in s["user_estimators"]["user"]
+    ue = s["user_estimators"]
+    assert set(ue) == {"user", "fastest", "centre"} and "motion" not in ue["user"]
+    bias = {e: {p: ue[e]["hand"][p]["range_bias_m"] for p in ("1.2m", "2.55m")} for e in ue}
+    for e, b in bias.items():  # every estimate tracks the folder distance
+        assert abs(b["2.55m"] - b["1.2m"]) < 0.05, (e, b)
+    # the synthetic gestures are blobs centred on the folder distance: the centroid finds it, the
+    # default "front" estimate the blob's near edge, in front of it
+    assert all(abs(v) < 0.05 for v in bias["centre"].values()), bias
+    assert all(-0.15 < v < 0 for v in bias["user"].values()), bias
+    assert s["position_error"]["1.2m"] == ue["user"]["hand"]["1.2m"]
     assert "1.2m" in (out / "features.md").read_text()

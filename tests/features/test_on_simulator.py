@@ -53,9 +53,10 @@ def test_user_position_tracks_the_hand(table):
 
     user, centre = err([o.user for o in out]), err([o.centre for o in out])
     med, med_centre = np.median(np.abs(user), axis=0), np.median(np.abs(centre), axis=0)
-    # paper preset (docs/features.md): fastest scatterer 6-13 cm, < 1.6 deg; the moving-cloud
-    # centroid of eq. (rt_centroid) 10-15 cm behind the hand (forearm, upper arm)
-    assert med[0] < 0.12 and med[1] < 3.0 and med[2] < 3.0, med
+    # paper preset (docs/features.md): front of the moving cloud 2-5 cm, < 1.6 deg (the issue's
+    # target: < 10 cm, < 3 deg); the moving-cloud centroid of eq. (rt_centroid) 10-15 cm behind
+    # the hand (forearm, upper arm)
+    assert med[0] < 0.10 and med[1] < 3.0 and med[2] < 3.0, med
     assert med[0] < med_centre[0] - 0.02, (med, med_centre)
     assert np.median(centre[:, 0]) > 0.05  # the centroid's bias is behind the hand
 

@@ -53,6 +53,9 @@ def register(subparsers) -> None:
     cd.add_argument("--preset", choices=("quick", "full"), default="full")
     cd.add_argument("--epochs", type=int, default=None)
     cd.add_argument("--enhancer-iterations", type=int, default=None, help="override the preset's enhancer iterations")
+    cd.add_argument("--training", choices=("plain", "augmented"), default="plain",
+                    help="augmented: train 'ours' with the spectrogram augmentations of "
+                         "waveman.evaluate.crossdistance.MHOMEGES_TRAIN")
     cd.add_argument("--out", required=True)
     cd.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cd.set_defaults(func=_cross_distance)
@@ -86,6 +89,7 @@ def _cross_distance(args) -> int:
                    test_distances=args.test_distances, holdout_users=args.holdout_users,
                    leave_one_distance_out=args.leave_one_distance_out, methods=args.methods,
                    seeds=list(range(args.seeds)), preset=args.preset, epochs=args.epochs, docs=args.docs,
-                   command=_command(), enhancer_iterations=args.enhancer_iterations)
+                   command=_command(), enhancer_iterations=args.enhancer_iterations,
+                   training=args.training)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -33,6 +33,38 @@ from ..features.spectrogram import FeatureConfig
 
 HELD_OUT_FOLD = 5
 
+#: ``training="augmented"``: TrainConfig options per method on top of the preset (methods not
+#: listed train plainly). Only the aligned pipeline is augmented: its spectrogram windows are
+#: centred on the gesture, so a scale about the window centre is a scale about the gesture centre
+#: (the baseline's room-scale raw windows are not). Options: :class:`waveman.train.augment.AugmentConfig`.
+#: These are the best of the augmentations tried by leave-one-training-participant-out accuracy
+#: at the training distances (mean over the 4 training participants, 30 epochs, seed 0): 85.5 %
+#: against 85.4 % for plain training, a tie within the fold-to-fold noise, so the default stays
+#: ``training="plain"``.
+MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
+    "ours": {"augment": {"scale": 0.2, "speed": 0.2, "time_stretch": 0.2, "time_shift": 0.1, "offset_m": 0.05,
+                         "keep": [0.4, 1.0]}},
+}
+TRAININGS = ("augmented", "plain")
+
+
+def train_options(method: str, training: str = "plain") -> dict[str, Any]:
+    """The TrainConfig overrides the cross-distance evaluation uses for ``method``."""
+    if training not in TRAININGS:
+        raise ValueError(f"training: {training!r} is not one of {list(TRAININGS)}")
+    return dict(MHOMEGES_TRAIN.get(method, {})) if training == "augmented" else {}
+
+
+def train_config(method: str, preset: str, epochs: int | None, seed: int, options: dict[str, Any]):
+    """The resolved TrainConfig of one job with ``options`` on top of the training preset (what
+    ``fit(preset=..., epochs=..., seed=...)`` would resolve, plus the options)."""
+    from ..train.classifier import PRESETS, TrainConfig
+    from .run import TRAIN_PRESET, resolve_epochs
+
+    tp = TRAIN_PRESET[preset]
+    base = {**PRESETS[tp]["train"], "epochs": resolve_epochs(preset, epochs), "seed": seed}
+    return TrainConfig.for_method(method, **{**base, **options})
+
 
 def mhomeges_spec(method: str):
     """The FeatureSpec of ``method`` adapted to the IWR1443 recordings (the channels and shapes of
@@ -171,8 +203,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    leave_one_distance_out: bool = False, methods: Sequence[str] = ("baseline", "ours"),
                    seeds: Sequence[int] = (0,), preset: str = "full", epochs: int | None = None,
                    docs: str | Path | None = None, command: str = "", progress: bool = True,
-                   num_threads: int = 1, enhancer_iterations: int | None = None) -> dict[str, Any]:
-    """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md."""
+                   num_threads: int = 1, enhancer_iterations: int | None = None,
+                   training: str = "plain") -> dict[str, Any]:
+    """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
+
+    ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
+    with its :data:`MHOMEGES_TRAIN` options on top."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -181,6 +217,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
 
     if preset not in TRAIN_PRESET:
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
+    if training not in TRAININGS:
+        raise ValueError(f"training: {training!r} is not one of {list(TRAININGS)}")
     from ..train.data import METHOD_SPECS
 
     for m in methods:
@@ -228,7 +266,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "holdout_users": [f"U{str(u).lstrip('Uu')}" for u in holdout_users],
                                "leave_one_distance_out": bool(leave_one_distance_out),
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
-                               "skipped_files": skipped, "command": command}
+                               "skipped_files": skipped, "command": command, "training": training,
+                               "train_options": {m: train_options(m, training) for m in methods}}
     from .report import machine
 
     results["machine"] = machine()
@@ -245,6 +284,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 rfile = jd / "result.json"
                 want = {"spec": spec.key(), "preset": preset, "epochs": epochs, "enhancer_iterations": enhancer_iterations,
                         "dataset": results["dataset"]["sha256"], "holdout_users": results["holdout_users"]}
+                opts = train_options(method, training)
+                if opts:  # plain jobs keep their old settings (and stay valid)
+                    want["train"] = opts
                 if rfile.exists():
                     old = json.loads(rfile.read_text())
                     if old.get("settings") == want:  # otherwise made with other settings: redo
@@ -254,7 +296,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 t0 = time.perf_counter()
                 res = fit(fs, tr, method=method, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
                           progress=progress, num_threads=num_threads, device="cpu", labels=sorted(known),
-                          enhancer_config=enhancer_config(preset, enhancer_iterations))
+                          enhancer_config=enhancer_config(preset, enhancer_iterations),
+                          train_config=train_config(method, preset, epochs, seed, opts) if opts else None)
                 p = res.predictions
                 np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
                          pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
@@ -324,6 +367,12 @@ def markdown(res: dict[str, Any]) -> str:
           "Features: the project's alignment and spectrograms (`waveman.train.data`) with the IWR1443 windows of "
           "`waveman.evaluate.crossdistance.mhomeges_spec`; training: `waveman.train.classifier.fit`; every number "
           "is scored from the saved predictions (`jobs/*/predictions.npz`).", ""]
+    opts = {m: o for m, o in res.get("train_options", {}).items() if o}
+    if opts:
+        L += ["Training options on top of the preset (`waveman.evaluate.crossdistance.MHOMEGES_TRAIN`, "
+              "`training=\"augmented\"`): "
+              + "; ".join(f"{m}: `{json.dumps(o, sort_keys=True)}`" for m, o in opts.items())
+              + ("" if set(opts) >= set(res["methods"]) else "; the other methods train with the preset alone") + ".", ""]
     if res.get("skipped_files"):
         L += [f"Reader: {w}" for w in res["skipped_files"]] + [""]
     dists = sorted({k for m in res["methods"].values() for k in m["per_distance"]}, key=float)

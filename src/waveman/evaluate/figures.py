@@ -155,10 +155,10 @@ def fig4(dataset, out_dir: str | Path, max_per_group: int = 12, seed: int = 0,
     out = Path(out_dir)
     rows = fr.select(dataset.meta, max_per_group, seed=seed)
     c = fr.compute(dataset, rows, progress=False)
-    ok = c.usable
-    metrics = {"raw": fr.metrics_of(c.channels("raw", channels), c.gesture, c.position),
-               "aligned": fr.metrics_of(c.channels("aligned", channels)[ok], c.gesture[ok], c.position[ok])}
+    emb = fr.manifold_embeddings(c, channels, seed=seed)
+    s = fr.summarise(c, channels, manifold=emb)
+    metrics = {"spectrograms": s["metrics"], "manifold": s["metrics_manifold"]}
     gesture = sorted(set(c.gesture))[0]
     a = ff.spectrogram_panels(c, gesture, list(channels), out / "fig4_spectrograms.png")
-    b = ff.manifold(c, list(channels), metrics, out / "fig4_manifold.png", seed=seed)
+    b = ff.manifold(c, list(channels), emb, metrics["manifold"], out / "fig4_manifold.png")
     return [a, b], metrics

@@ -99,6 +99,11 @@ class JobResult:
     reject_rate: float
     seconds: float
     confusion: dict[str, Any] = field(default_factory=dict)
+    #: unseen-position gestures answered ``none`` (the reject class), and the unseen-position mean
+    #: when the answer is the most probable *gesture* (``none`` left out): how much of a drop at
+    #: unseen positions is the model declining to answer rather than confusing gestures
+    unseen_none_rate: float = float("nan")
+    unseen_mean_gesture_only: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -109,9 +114,12 @@ class JobResult:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "JobResult":
         j = d["job"]
+        nan = float("nan")
         return cls(job=Job(tuple(j["train"]), j["variant"], int(j["seed"])), per_position=d["per_position"],
                    seen_mean=d["seen_mean"], unseen_mean=d["unseen_mean"], random_mean=d["random_mean"],
-                   reject_rate=d["reject_rate"], seconds=d["seconds"], confusion=d.get("confusion", {}))
+                   reject_rate=d["reject_rate"], seconds=d["seconds"], confusion=d.get("confusion", {}),
+                   unseen_none_rate=d.get("unseen_none_rate", nan),
+                   unseen_mean_gesture_only=d.get("unseen_mean_gesture_only", nan))
 
 
 def job_list(seeds: Sequence[int], tables: Iterable[str] = ("cross_position", "ablation", "comparison")) -> list[Job]:
@@ -182,7 +190,8 @@ def split_rows(meta: dict[str, np.ndarray], train: Sequence[str]) -> tuple[np.nd
 
 
 def score(job: Job, meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], seconds: float = float("nan")) -> JobResult:
-    """Accuracies of a job from its saved predictions (``index``, ``true``, ``pred`` arrays)."""
+    """Accuracies of a job from its saved predictions (``index``, ``true``, ``pred`` arrays; with
+    ``prob`` and ``classes`` also the gesture-only unseen mean)."""
     idx = np.asarray(pred["index"], np.int64)
     true = np.asarray(pred["true"]).astype(str)
     guess = np.asarray(pred["pred"]).astype(str)
@@ -203,12 +212,25 @@ def score(job: Job, meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], se
     for t, g in zip(true[rows], guess[rows]):
         conf[ci[t], ci[g]] += 1
     nan = float("nan")
+    none_rate, gesture_only = nan, nan
+    at_unseen = gest & ~np.isin(pos, list(job.train)) & np.isin(pos, list(POSITIONS))
+    if at_unseen.any():
+        none_rate = float((guess[at_unseen] == NONE).mean())
+        if "prob" in pred and "classes" in pred:
+            cls = np.asarray(pred["classes"]).astype(str)
+            prob = np.array(pred["prob"], np.float64)
+            prob[:, cls == NONE] = -np.inf
+            g_only = cls[prob.argmax(1)]
+            accs = [float((g_only[m] == true[m]).mean()) for p in POSITIONS
+                    if p not in job.train and (m := at_unseen & (pos == p)).any()]
+            gesture_only = float(np.mean(accs))
     return JobResult(job=job, per_position=per, seen_mean=float(np.mean(seen)) if seen else nan,
                      unseen_mean=float(np.mean(unseen)) if unseen else nan,
                      random_mean=float(ok[free].mean()) if free.any() else nan,
                      reject_rate=float((guess[rej] == NONE).mean()) if rej.any() else nan, seconds=seconds,
                      confusion={"classes": classes, "matrix": conf.tolist(),
-                                "rows": "unseen positions" if unseen_rows.any() else "all positions"})
+                                "rows": "unseen positions" if unseen_rows.any() else "all positions"},
+                     unseen_none_rate=none_rate, unseen_mean_gesture_only=gesture_only)
 
 
 # -- running jobs ------------------------------------------------------------------------------------
@@ -250,7 +272,10 @@ def job_dir(ctx: Context, job: Job) -> Path:
     return Path(ctx.out_dir) / "jobs" / job.key
 
 
-def load_result(ctx: Context, job: Job) -> JobResult | None:
+def load_result(ctx: Context, job: Job, meta: dict[str, np.ndarray] | None = None) -> JobResult | None:
+    """The finished result of ``job``, None when it must be (re)done. With the dataset's ``meta``
+    the scores are recomputed from the saved predictions, so a report always follows the
+    current scoring."""
     p = job_dir(ctx, job) / "result.json"
     if not p.exists():
         return None
@@ -258,8 +283,11 @@ def load_result(ctx: Context, job: Job) -> JobResult | None:
         d = json.loads(p.read_text())
         if d.get("settings") != settings(ctx, job):
             return None  # made with another dataset or schedule: redo
-        return JobResult.from_dict(d)
-    except (ValueError, KeyError):
+        if meta is None:
+            return JobResult.from_dict(d)
+        with np.load(job_dir(ctx, job) / "predictions.npz") as z:
+            return score(job, meta, {k: z[k] for k in z.files}, d["seconds"])
+    except (ValueError, KeyError, OSError):
         return None  # a damaged result is redone
 
 
@@ -308,7 +336,7 @@ def run_job(job: Job, ctx: Context) -> dict[str, Any]:
              prob=p["prob"], usable=p["usable"], classes=np.asarray(res.classes, dtype=str))
     os.replace(tmp, d / "predictions.npz")
     with np.load(d / "predictions.npz") as z:
-        result = score(job, meta, {k: z[k] for k in ("index", "true", "pred")}, seconds)
+        result = score(job, meta, {k: z[k] for k in z.files}, seconds)
     _atomic_json(d / "result.json", {**result.to_dict(), "settings": settings(ctx, job)})
     return result.to_dict()
 
@@ -331,10 +359,13 @@ def run_jobs(jobs: Sequence[Job], ctx: Context, executor: str = "local", workers
              ray_address: str | None = None, progress: bool = True,
              on_result: Callable[[JobResult], None] | None = None) -> list[JobResult]:
     """Run ``jobs`` (finished ones are read back, not redone); results in job order."""
+    from ..io.dataset import open_dataset
+
     results: dict[str, JobResult] = {}
     todo = []
+    meta = open_dataset(ctx.dataset, in_memory=False).meta
     for j in jobs:
-        r = load_result(ctx, j)
+        r = load_result(ctx, j, meta)
         if r is not None:
             results[j.key] = r
         else:

@@ -84,7 +84,9 @@ def _row(results: Sequence[JobResult]) -> dict[str, Any]:
     gaps = [r.seen_mean - r.unseen_mean for r in results]
     for key, vals in (("seen_mean", [r.seen_mean for r in results]), ("unseen_mean", [r.unseen_mean for r in results]),
                       ("gap", gaps), ("random_mean", [r.random_mean for r in results]),
-                      ("reject_rate", [r.reject_rate for r in results])):
+                      ("reject_rate", [r.reject_rate for r in results]),
+                      ("unseen_none_rate", [r.unseen_none_rate for r in results]),
+                      ("unseen_mean_gesture_only", [r.unseen_mean_gesture_only for r in results])):
         out[key], std[key] = _ms(vals)
     out["std"] = std
     out["per_seed"] = [{"seed": r.job.seed, "per_position": r.per_position, "seen_mean": r.seen_mean,
@@ -213,6 +215,16 @@ def markdown(res: dict[str, Any], figures: Sequence[str] = ()) -> str:
                 cells.append(f"{_pct(r['random_mean'], r['std']['random_mean'])} ({_pp(pv[9])})")
             L.append(f"| {r['row']} | " + " | ".join(cells) + " |")
         L.append("")
+        if extra and any(r.get("unseen_none_rate") is not None for r in rows):
+            L += ["Where the unseen-position errors go: the share of unseen-position gestures each model answers "
+                  "with the reject class `none`, and its test-mean when the answer is its most probable *gesture* "
+                  "(`none` left out), from the same saved probabilities:", "",
+                  "| method | unseen answered `none` | test-mean | test-mean, gesture-only |", "|---|---|---|---|"]
+            for r in rows:
+                L.append(f"| {r['row']} | {_pct(r.get('unseen_none_rate'), r['std'].get('unseen_none_rate'))} "
+                         f"| {_pct(r['test_mean'], r['std']['unseen_mean'])} "
+                         f"| {_pct(r.get('unseen_mean_gesture_only'), r['std'].get('unseen_mean_gesture_only'))} |")
+            L.append("")
     if res.get("reject_rate") is not None:
         L += [f"Reject rate (held-out non-gesture motions answered `none` by full WaveMan at {{P1,P3,P5}}): "
               f"{_pct(res['reject_rate'], res.get('reject_rate_std'))} % (the paper reports none).", ""]

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, Sequence
+from typing import Any, ClassVar, Literal, Sequence
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from .denoise import dominant_cluster
 from .table import AZ, EL, A, R, X, Y, Z, V
 
 METHODS = ("paper", "rigid", "none")
-USER_ESTIMATORS = ("fastest", "rt_centroid")
+USER_ESTIMATORS = ("front", "fastest", "rt_centroid")
 
 
 @dataclass(frozen=True)
@@ -58,10 +58,12 @@ class AlignConfig:
     - ``min_speed_mps``: points with |radial velocity| below it are static (walls, furniture, the
       still body) and are dropped by every method, ``none`` included: static-clutter removal is
       sensor cleaning, not alignment (0 keeps everything).
-    - ``user_estimator``: how ``Aligned.user`` is estimated. ``"fastest"`` (default): the
-      paper's representative scattering point, the gesturing hand, taken as the fastest
-      scatterer of every frame (:func:`fastest_point`); ``"rt_centroid"``: the offsets of eq.
-      (rt_centroid)/(angle_est), which the reprojection uses in either case.
+    - ``user_estimator``: how ``Aligned.user`` is estimated, the paper's representative
+      scattering point, the gesturing hand. ``"front"`` (default): range = the
+      ``user_range_quantile`` of the moving cloud's ranges, direction = the fastest scatterers'
+      (:func:`front_point`); ``"fastest"``: the fastest scatterer of every frame
+      (:func:`fastest_point`); ``"rt_centroid"``: the offsets of eq. (rt_centroid)/(angle_est),
+      which the reprojection uses in every case. ``USER_FIELDS`` change no feature.
     """
 
     range_resolution_m: float = 0.05
@@ -78,7 +80,11 @@ class AlignConfig:
     denoise: Literal["before", "after", "off"] = "before"
     min_points: int = 10
     min_speed_mps: float = 0.1
-    user_estimator: Literal["fastest", "rt_centroid"] = "fastest"
+    user_estimator: Literal["front", "fastest", "rt_centroid"] = "front"
+    user_range_quantile: float = 0.15
+
+    #: fields that only change ``Aligned.user``, never the aligned points
+    USER_FIELDS: ClassVar[tuple[str, ...]] = ("user_estimator", "user_range_quantile")
 
     def __post_init__(self) -> None:
         for k in ("range_resolution_m", "xz_resolution_m", "x_extent_m", "z_extent_m",
@@ -100,6 +106,8 @@ class AlignConfig:
             raise ConfigError(f"align.dbscan_backend: {self.dbscan_backend!r} is not one of grid, sklearn")
         if self.denoise not in ("before", "after", "off"):
             raise ConfigError(f"align.denoise: {self.denoise!r} is not one of before, after, off")
+        if not (isinstance(self.user_range_quantile, (int, float)) and 0.0 <= self.user_range_quantile <= 1.0):
+            raise ConfigError(f"align.user_range_quantile: must be in [0, 1], got {self.user_range_quantile!r}")
         if self.user_estimator not in USER_ESTIMATORS:
             raise ConfigError(f"align.user_estimator: {self.user_estimator!r} is not one of "
                               f"{', '.join(USER_ESTIMATORS)}")
@@ -248,8 +256,30 @@ def fastest_point(pts: np.ndarray, offsets: np.ndarray) -> UserPosition | None:
                                        math.asin(max(-1.0, min(1.0, c[2] / norm))))
 
 
+def front_point(pts: np.ndarray, offsets: np.ndarray, quantile: float = 0.15) -> UserPosition | None:
+    """The gesturing hand as the *front* of the moving cloud: its range is the ``quantile`` of the
+    moving points' ranges, its direction that of the fastest scatterers (:func:`fastest_point`).
+
+    A person gesturing towards the radar holds the hand in front of the forearm and the body, so
+    the hand is the moving scatterer nearest to the radar. At long range the hand's small RCS
+    falls below the CFAR threshold in many frames and the fastest point of such a frame is the
+    forearm, 10-15 cm behind it; the near edge of the whole instance's range distribution still
+    holds the frames where the hand was seen. A low quantile rather than the minimum keeps a
+    single noisy range from deciding. The direction is the fastest scatterers': angles are
+    measured by the array, not the range, and the fastest points are the hand's or next to it.
+    None for an empty table.
+    """
+    fast = fastest_point(pts, offsets)
+    if fast is None:
+        return None
+    r = float(np.quantile(pts[:, R], quantile))
+    return UserPosition.from_spherical(r, math.radians(fast.azimuth_deg), math.radians(fast.elevation_deg))
+
+
 def _user(pts: np.ndarray, offsets: np.ndarray, centre: UserPosition | None,
           config: AlignConfig) -> UserPosition | None:
+    if config.user_estimator == "front":
+        return front_point(pts, offsets, config.user_range_quantile)
     return fastest_point(pts, offsets) if config.user_estimator == "fastest" else centre
 
 

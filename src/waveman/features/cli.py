@@ -48,8 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from ..configio import read_toml
     from ..io.dataset import open_dataset
     from .align import AlignConfig
-    from .report import (channel_triples, compute, logistic_accuracy, markdown, select, summarise, sweep,
-                         sweep_markdown)
+    from .report import (channel_triples, compute, logistic_accuracy, manifold_embeddings, markdown, select,
+                         summarise, sweep, sweep_markdown)
     from .spectrogram import FeatureConfig
 
     if args.max_per_group < 1:
@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{name}: gesture samples at one position only ({', '.join(present)}); "
                          "cross-position measurements need two or more")
     c = compute(ds, rows, align_cfg, args.method, weight=args.weight)
-    summary = summarise(c, channels, train)
+    emb = manifold_embeddings(c, channels, seed=args.seed)
+    summary = summarise(c, channels, train, emb)
     summary.update({"dataset": source, "method": args.method, "weight": args.weight,
                     "align_config": align_cfg.to_dict()})
     text = markdown(summary, f"{name} (method {args.method})")
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
         gesture = args.gesture or sorted(set(c.gesture))[0]
         spectrogram_panels(c, gesture, channels, out / "fig4_spectrograms.png")
-        manifold(c, channels, summary["metrics"], out / "manifold.png", seed=args.seed)
+        manifold(c, channels, emb, summary["metrics_manifold"], out / "manifold.png")
     (out / "features.json").write_text(json.dumps(summary, indent=1))
     (out / "features.md").write_text(text)
     print(text)

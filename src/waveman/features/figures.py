@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .report import Computed, _zscore_rows
+from .report import Computed
 
 
 def _positions(c: Computed) -> list[str]:
@@ -57,14 +57,14 @@ def spectrogram_panels(c: Computed, gesture: str, channels: Sequence[str], path:
     return path
 
 
-def manifold(c: Computed, channels: Sequence[str], metrics: dict[str, dict[str, float]], path: str | Path,
-             seed: int = 0) -> Path:
-    """t-SNE of flattened (z-scored) spectrograms; colour = gesture, marker = position."""
+def manifold(c: Computed, channels: Sequence[str], embeddings: dict[str, np.ndarray],
+             metrics: dict[str, dict[str, float]], path: str | Path) -> Path:
+    """The t-SNE manifold of :func:`~waveman.features.report.manifold_embeddings`; colour =
+    gesture, marker = position; ``metrics`` (per raw/aligned) in the titles."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from sklearn.manifold import TSNE
 
     gestures = sorted(np.unique(c.gesture))
     positions = _positions(c)
@@ -73,9 +73,7 @@ def manifold(c: Computed, channels: Sequence[str], metrics: dict[str, dict[str, 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
     for ax, which in zip(axes, ("raw", "aligned")):
         ok = np.ones(len(c.index), bool) if which == "raw" else c.usable
-        x = _zscore_rows(c.channels(which, channels)[ok])
-        perplexity = float(min(30, max(5, (len(x) - 1) // 4)))
-        emb = TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=seed).fit_transform(x)
+        emb = embeddings[which]
         for gi, gname in enumerate(gestures):
             for pi, p in enumerate(positions):
                 m = (c.gesture[ok] == gname) & (c.position[ok] == p)

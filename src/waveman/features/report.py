@@ -12,12 +12,12 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
 
-from .align import AlignConfig, align
+from .align import USER_ESTIMATORS, AlignConfig, align
 from .metrics import consistency_metrics
 from .spectrogram import CHANNELS, FeatureConfig, spectrograms
 
@@ -43,6 +43,9 @@ class Computed:
     aligned_raw_windows: np.ndarray | None = None  # (N, 7, H, T) aligned points, raw preset's windows
     seconds_per_instance: float = float("nan")
     reasons: dict[str, int] = field(default_factory=dict)
+    #: (N, 3) estimates of the other point estimators (``AlignConfig.user_estimator`` values
+    #: besides the configured one and ``rt_centroid``, which is ``centre``)
+    other_users: dict[str, np.ndarray] = field(default_factory=dict)
 
     def channels(self, which: str, names: Sequence[str]) -> np.ndarray:
         arr = {"raw": self.raw, "aligned": self.aligned, "aligned_raw_windows": self.aligned_raw_windows}[which]
@@ -91,9 +94,10 @@ def select(meta: dict[str, np.ndarray], max_per_group: int, seed: int = 0,
 
 def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig(), method: str = "paper",
             bins: int = 32, time_steps: int = 32, progress: bool = True, frames: Sequence | None = None,
-            with_raw: bool = True, weight: str = "count") -> Computed:
+            with_raw: bool = True, weight: str = "count", other_users: bool = True) -> Computed:
     """Raw and aligned spectrograms (all channels) and user estimates for ``rows``
-    (``frames``: the instances of ``rows`` already read, to skip the file)."""
+    (``frames``: the instances of ``rows`` already read, to skip the file; ``other_users``: also
+    the estimates of the point estimators not configured)."""
     from tqdm import tqdm
 
     raw_cfg = FeatureConfig.preset("raw").replace(channels=ALL_CHANNELS, bins=bins, time_steps=time_steps,
@@ -109,6 +113,8 @@ def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig()
     aligned_rw = np.zeros_like(raw) if with_raw else None
     usable = np.zeros(n, bool)
     user = np.full((n, 3), np.nan)
+    others = {e: np.full((n, 3), np.nan) for e in USER_ESTIMATORS
+              if other_users and e not in (align_config.user_estimator, "rt_centroid")}
     centre = np.full((n, 3), np.nan)
     reasons: dict[str, int] = {}
     travel = np.full((n, 2), np.nan)
@@ -133,6 +139,10 @@ def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig()
             user[k] = (out.user.range_m, out.user.azimuth_deg, out.user.elevation_deg)
         if out.centre is not None:
             centre[k] = (out.centre.range_m, out.centre.azimuth_deg, out.centre.elevation_deg)
+        for e, arr in others.items():
+            u = align(inst, replace(align_config, user_estimator=e), method=method).user
+            if u is not None:
+                arr[k] = (u.range_m, u.azimuth_deg, u.elevation_deg)
 
     def columns(prefix: str) -> np.ndarray:
         t = np.full((n, 3), np.nan)
@@ -144,7 +154,7 @@ def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig()
     return Computed(rows, meta["gesture"][rows].astype(str), meta["position"][rows].astype(str),
                     meta["participant"][rows].astype(str) if "participant" in meta else np.array([""] * n),
                     raw, aligned, usable, user, columns(""), centre, columns("motion_"), travel,
-                    aligned_rw, spent / max(n, 1), reasons)
+                    aligned_rw, spent / max(n, 1), reasons, others)
 
 
 class SampleSet:
@@ -230,14 +240,16 @@ def position_errors(c: Computed, estimate: np.ndarray | None = None,
 
 
 def user_estimators(c: Computed) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
-    """Errors of both user estimators (``fastest`` = ``Aligned.user`` under the default config,
-    ``rt_centroid`` = ``Aligned.centre``) against each truth the dataset holds: ``hand``
+    """Errors of the user estimators (``user`` = ``Aligned.user`` under the configured estimator,
+    ``centre`` = ``Aligned.centre``, the eq. (rt_centroid) estimate, and the other point estimators
+    by name) against each truth the dataset holds: ``hand``
     (distance_m/azimuth_deg/elevation_deg) and, from the simulator, ``motion`` (the power
     centroid of the moving body, motion_*)."""
     truths = {"hand": c.truth}
     if c.truth_motion is not None and np.isfinite(c.truth_motion[:, 0]).any():
         truths["motion"] = c.truth_motion
     ests = {"user": c.user}
+    ests.update(c.other_users)
     if c.centre is not None:
         ests["centre"] = c.centre
     return {e: {t: position_errors(c, est, tru) for t, tru in truths.items()} for e, est in ests.items()}
@@ -288,8 +300,24 @@ def metrics_of(specs: np.ndarray, gesture: np.ndarray, position: np.ndarray) -> 
     return consistency_metrics(_zscore_rows(specs), gesture, position)
 
 
-def summarise(c: Computed, channels: Sequence[str], train: Sequence[str] = ("P1",)) -> dict[str, Any]:
-    """Everything `waveman features` reports, as a JSON-friendly dict."""
+def manifold_embeddings(c: Computed, channels: Sequence[str], seed: int = 0) -> dict[str, np.ndarray]:
+    """The 2-D t-SNE manifold of the z-scored spectrograms (the paper's Fig. 4 view): ``raw`` of
+    every sample, ``aligned`` of the usable ones."""
+    from sklearn.manifold import TSNE
+
+    out = {}
+    for which in ("raw", "aligned"):
+        ok = np.ones(len(c.index), bool) if which == "raw" else c.usable
+        x = _zscore_rows(c.channels(which, channels)[ok])
+        perplexity = float(min(30, max(5, (len(x) - 1) // 4)))
+        out[which] = TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=seed).fit_transform(x)
+    return out
+
+
+def summarise(c: Computed, channels: Sequence[str], train: Sequence[str] = ("P1",),
+              manifold: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Everything `waveman features` reports, as a JSON-friendly dict (``manifold``: the
+    embeddings of :func:`manifold_embeddings`, whose metrics are reported as well)."""
     ok = c.usable
     raw = c.channels("raw", channels)
     al = c.channels("aligned", channels)
@@ -322,6 +350,9 @@ def summarise(c: Computed, channels: Sequence[str], train: Sequence[str] = ("P1"
         "correlation_within_P1": within,
         "metrics": {"raw": metrics_of(raw, c.gesture, c.position),
                     "aligned": metrics_of(al[ok], c.gesture[ok], c.position[ok])},
+        **({"metrics_manifold": {"raw": consistency_metrics(manifold["raw"], c.gesture, c.position),
+                                 "aligned": consistency_metrics(manifold["aligned"], c.gesture[ok], c.position[ok])}}
+           if manifold is not None else {}),
         "position_error": position_errors(c),
         "user_estimators": user_estimators(c),
         "lateral_travel_m": {g: {p: {"raw": float(np.nanmedian(c.travel[(c.gesture == g) & (c.position == p), 0])),
@@ -340,6 +371,8 @@ SWEEP: tuple[tuple[str, tuple[Any, ...]], ...] = (
     ("dbscan_min_samples", (3, 5, 10)),
     ("denoise", ("before", "after", "off")),
     ("tau_y_m", (0.3, 100.0)),
+    ("user_estimator", ("front", "fastest", "rt_centroid")),
+    ("user_range_quantile", (0.05, 0.1, 0.15, 0.2)),
 )
 
 
@@ -354,7 +387,7 @@ def sweep(dataset, rows: np.ndarray, base: AlignConfig, method: str, channels: S
     variants = [(k, v) for k, values in SWEEP for v in values]
     for key, value in tqdm(variants, desc="sweep", disable=not progress):
         cfg = base.replace(**{key: value})
-        c = compute(dataset, rows, cfg, method, frames=frames, with_raw=False, progress=False)
+        c = compute(dataset, rows, cfg, method, frames=frames, with_raw=False, progress=False, other_users=False)
         ok = c.usable
         pe = position_errors(c)
         pc = position_errors(c, c.centre)
@@ -363,6 +396,7 @@ def sweep(dataset, rows: np.ndarray, base: AlignConfig, method: str, channels: S
         m = metrics_of(al[ok], c.gesture[ok], c.position[ok]) if ok.sum() > 2 else {}
         out.append({"key": key, "value": value, "default": getattr(base, key) == value,
                     "range_cm": 100 * float(np.median([e["range_m"] for e in pe.values()])) if pe else float("nan"),
+                    "worst_range_cm": 100 * float(np.max([e["range_m"] for e in pe.values()])) if pe else float("nan"),
                     "azimuth_deg": float(np.median([e["azimuth_deg"] for e in pe.values()])) if pe else float("nan"),
                     "elevation_deg": float(np.median([e["elevation_deg"] for e in pe.values()])) if pe else float("nan"),
                     "centre_range_cm": 100 * float(np.median([e["range_m"] for e in pc.values()])) if pc else float("nan"),
@@ -371,12 +405,13 @@ def sweep(dataset, rows: np.ndarray, base: AlignConfig, method: str, channels: S
 
 
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| AlignConfig | usable | range err [cm] | azimuth err [deg] | elevation err [deg] | "
+    lines = ["| AlignConfig | usable | range err [cm] | worst position [cm] | azimuth err [deg] | elevation err [deg] | "
              "rt_centroid range err [cm] | NC unseen acc | CSI |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         name = f"{r['key']} = {r['value']}" + (" (default)" if r["default"] else "")
-        lines.append(f"| {name} | {100 * r['usable']:.0f}% | {r['range_cm']:.1f} | {r['azimuth_deg']:.2f} | "
+        lines.append(f"| {name} | {100 * r['usable']:.0f}% | {r['range_cm']:.1f} | "
+                     f"{r.get('worst_range_cm', float('nan')):.1f} | {r['azimuth_deg']:.2f} | "
                      f"{r['elevation_deg']:.2f} | {r.get('centre_range_cm', float('nan')):.1f} | "
                      f"{100 * r['unseen_accuracy']:.1f}% | {r.get('CSI', float('nan')):.3f} |")
     return "\n".join(lines) + "\n"
@@ -422,10 +457,13 @@ def markdown(summary: dict[str, Any], title: str = "") -> str:
         m_arw = np.nanmean([v for g in arw.values() for v in g.values()])
         lines.append(f"| mean | {mean_raw:.2f} | {m_arw:.2f} | {mean_al:.2f} |")
         lines.append(f"| within {ref} | {w['raw']:.2f} | {w['aligned_raw_windows']:.2f} | {w['aligned']:.2f} |")
-    m = summary["metrics"]
-    lines.append("\n| metric | raw | aligned |\n|---|---|---|")
+    m, mm = summary["metrics"], summary.get("metrics_manifold")
+    lines.append("\nConsistency metrics on the z-scored spectrograms" + (" and on the 2-D t-SNE manifold" if mm else "")
+                 + ":\n\n| metric | raw | aligned |" + (" manifold raw | manifold aligned |" if mm else "")
+                 + "\n|---|---|---|" + ("---|---|" if mm else ""))
     for k in ("IGD", "CentroidSpread", "CSI"):
-        lines.append(f"| {k} | {m['raw'][k]:.3f} | {m['aligned'][k]:.3f} |")
+        lines.append(f"| {k} | {m['raw'][k]:.3f} | {m['aligned'][k]:.3f} |"
+                     + (f" {mm['raw'][k]:.3f} | {mm['aligned'][k]:.3f} |" if mm else ""))
     ue = summary.get("user_estimators") or {"user": {"hand": summary["position_error"]}}
     if any(pe for per_truth in ue.values() for pe in per_truth.values()):
         user_name = summary.get("align_config", {}).get("user_estimator", "user")

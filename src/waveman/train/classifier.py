@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
+from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
 
@@ -66,6 +67,11 @@ class TrainConfig:
     reject_class: bool = True
     confidence_threshold: float = 0.0
     model_kwargs: dict = field(default_factory=dict)
+    #: Training-time augmentation of the input batches (:class:`waveman.train.augment.AugmentConfig`
+    #: fields); empty = off. ``label_smoothing``: of the cross-entropy loss. Both are left out of
+    #: ``to_dict`` at their defaults, so configs and checkpoints of plain training are unchanged.
+    augment: dict = field(default_factory=dict)
+    label_smoothing: float = 0.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -79,6 +85,13 @@ class TrainConfig:
             raise ConfigError(f"train.lr: must be > 0, got {self.lr}")
         if not 0.0 <= self.confidence_threshold < 1.0:
             raise ConfigError(f"train.confidence_threshold: must be in [0, 1), got {self.confidence_threshold}")
+        if not isinstance(self.augment, dict):
+            raise ConfigError(f"train.augment: expected a table, got {type(self.augment).__name__}")
+        from .augment import AugmentConfig
+
+        AugmentConfig.from_dict(dict(self.augment))  # unknown keys / bad values: ConfigError naming the field
+        if not 0.0 <= self.label_smoothing < 1.0:
+            raise ConfigError(f"train.label_smoothing: must be in [0, 1), got {self.label_smoothing}")
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -94,7 +107,11 @@ class TrainConfig:
         return from_dict(cls, data, section)
 
     def to_dict(self) -> dict[str, Any]:
-        return to_dict(self)
+        d = to_dict(self)
+        for k, default in (("augment", {}), ("label_smoothing", 0.0)):
+            if d[k] == default:
+                del d[k]
+        return d
 
     def model_options(self, num_classes: int, input_shape: Sequence[int]) -> dict[str, Any]:
         kw: dict[str, Any] = {"num_classes": num_classes, "in_channels": int(input_shape[0]),
@@ -298,6 +315,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     model = create(cfg.model, **cfg.model_options(len(classes), fs.spec.shape)).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     X = torch.from_numpy(np.ascontiguousarray(x_all[tr_fit])).to(dev)
+    aug = make_augmenter(cfg.augment, fs.spec.features) if cfg.augment and fs.spec.kind == "spectrum" else None
+    D = torch.from_numpy(np.asarray(fs.density[tr_fit], np.float32)) if aug is not None else None
     Y = torch.tensor([cls_of[str(v)] for v in fs.labels[tr_fit]], dtype=torch.long, device=dev)
     history: list[dict[str, float]] = []
     start = 0
@@ -329,8 +348,11 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
             b = perm[i:i + cfg.batch_size]
             if b.numel() < 2 and nb > 1:  # BatchNorm needs two samples; skip a lone tail
                 continue
-            logits = model(X[b])
-            loss = F.cross_entropy(logits, Y[b])
+            xb = X[b]
+            if aug is not None:  # its own generator: the order and dropout streams stay as without it
+                xb = aug(xb, torch.Generator().manual_seed(cfg.seed * 15485863 + epoch * 100003 + i), D[b.cpu()])
+            logits = model(xb)
+            loss = F.cross_entropy(logits, Y[b], label_smoothing=cfg.label_smoothing)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

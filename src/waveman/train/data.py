@@ -93,7 +93,12 @@ class FeatureSpec(_SpecScalars):
         return cls(features=feats, align=al, **{k: getattr(spec, k) for k in _SpecScalars.__dataclass_fields__})
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """Hash of what determines the model input: the reported user position
+        (``AlignConfig.USER_FIELDS``) does not change a feature, so it is left out (a cache or a
+        saved evaluation job stays valid when only the user estimator changes)."""
+        d = self.to_dict()
+        d["align"] = {k: v for k, v in d["align"].items() if k not in AlignConfig.USER_FIELDS}
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 
