@@ -10,6 +10,8 @@ seeds, ``std`` holds the standard deviations, ``per_seed`` the single runs)::
         "ablation":   [{"row": "w/ Alignment", "method": variant, "train": [...], "per_position": {...},
                         "train_mean": acc, "test_mean": acc, "gap": .., "std": {...}, "per_seed": [...]}, ...],
         "comparison": [{"row": "DI-Gesture", "method": "di-gesture", ... as ablation ..., "random_mean": acc}, ...]},
+     (every row also has "reject_rate", "unseen_none_rate": unseen-position gestures answered "none",
+      and "unseen_mean_gesture_only": the unseen mean of the most probable gesture, "none" left out)
      "reject_rate": fraction of held-out reject motions answered "none" by full WaveMan at {P1,P3,P5},
      "reject_rate_std": .., "seeds": [...], "preset": .., "dataset": {"path": .., "sha256": ..},
      "jobs": {key: {"seconds": ..}}, "machine": "..", "command": ".."}
