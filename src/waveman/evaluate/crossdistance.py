@@ -40,7 +40,8 @@ HELD_OUT_FOLD = 5
 #: These are the best of the augmentations tried by leave-one-training-participant-out accuracy
 #: at the training distances (mean over the 4 training participants, 30 epochs, seed 0): 85.5 %
 #: against 85.4 % for plain training, a tie within the fold-to-fold noise, so the default stays
-#: ``training="plain"``.
+#: ``training="plain"``. Measured afterwards on the held-out participants 813/816 (not used to
+#: choose; 70 epochs, seeds 0-2): far distances 58.6 +- 0.9 % augmented against 55.3 +- 0.8 % plain.
 MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
     "ours": {"augment": {"scale": 0.2, "speed": 0.2, "time_stretch": 0.2, "time_shift": 0.1, "offset_m": 0.05,
                          "keep": [0.4, 1.0]}},
