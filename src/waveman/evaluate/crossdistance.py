@@ -218,13 +218,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
 
     if preset not in TRAIN_PRESET:
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
-    if training not in TRAININGS:
-        raise ValueError(f"training: {training!r} is not one of {list(TRAININGS)}")
     from ..train.data import METHOD_SPECS
 
     for m in methods:
         if m not in METHOD_SPECS:
             raise ValueError(f"methods: {m!r} is not one of {list(METHOD_SPECS)}")
+    options = {m: train_options(m, training) for m in methods}  # a bad ``training`` fails here
     train_root, test_root = Path(train_data), Path(test_data)
     out = Path(out)
     if leave_one_distance_out and train_root.resolve() != test_root.resolve():
@@ -268,7 +267,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "leave_one_distance_out": bool(leave_one_distance_out),
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
                                "skipped_files": skipped, "command": command, "training": training,
-                               "train_options": {m: train_options(m, training) for m in methods}}
+                               "train_options": options}
     from .report import machine
 
     results["machine"] = machine()
@@ -285,7 +284,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 rfile = jd / "result.json"
                 want = {"spec": spec.key(), "preset": preset, "epochs": epochs, "enhancer_iterations": enhancer_iterations,
                         "dataset": results["dataset"]["sha256"], "holdout_users": results["holdout_users"]}
-                opts = train_options(method, training)
+                opts = options[method]
                 if opts:  # plain jobs keep their old settings (and stay valid)
                     want["train"] = opts
                 if rfile.exists():

@@ -154,10 +154,10 @@ def fig4(dataset, out_dir: str | Path, max_per_group: int = 12, seed: int = 0,
 
     out = Path(out_dir)
     rows = fr.select(dataset.meta, max_per_group, seed=seed)
-    c = fr.compute(dataset, rows, progress=False)
+    c = fr.compute(dataset, rows, progress=False, other_users=False)
     emb = fr.manifold_embeddings(c, channels, seed=seed)
-    s = fr.summarise(c, channels, manifold=emb)
-    metrics = {"spectrograms": s["metrics"], "manifold": s["metrics_manifold"]}
+    m = fr.consistency(c, channels, emb)
+    metrics = {"spectrograms": m["metrics"], "manifold": m["metrics_manifold"]}
     gesture = sorted(set(c.gesture))[0]
     a = ff.spectrogram_panels(c, gesture, list(channels), out / "fig4_spectrograms.png")
     b = ff.manifold(c, list(channels), emb, metrics["manifold"], out / "fig4_manifold.png")

@@ -213,16 +213,15 @@ def score(job: Job, meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], se
         conf[ci[t], ci[g]] += 1
     nan = float("nan")
     none_rate, gesture_only = nan, nan
-    at_unseen = gest & ~np.isin(pos, list(job.train)) & np.isin(pos, list(POSITIONS))
-    if at_unseen.any():
-        none_rate = float((guess[at_unseen] == NONE).mean())
+    if unseen_rows.any():
+        none_rate = float((guess[unseen_rows] == NONE).mean())
         if "prob" in pred and "classes" in pred:
             cls = np.asarray(pred["classes"]).astype(str)
             prob = np.array(pred["prob"], np.float64)
             prob[:, cls == NONE] = -np.inf
             g_only = cls[prob.argmax(1)]
             accs = [float((g_only[m] == true[m]).mean()) for p in POSITIONS
-                    if p not in job.train and (m := at_unseen & (pos == p)).any()]
+                    if p not in job.train and (m := unseen_rows & (pos == p)).any()]
             gesture_only = float(np.mean(accs))
     return JobResult(job=job, per_position=per, seen_mean=float(np.mean(seen)) if seen else nan,
                      unseen_mean=float(np.mean(unseen)) if unseen else nan,

@@ -314,6 +314,19 @@ def manifold_embeddings(c: Computed, channels: Sequence[str], seed: int = 0) -> 
     return out
 
 
+def consistency(c: Computed, channels: Sequence[str],
+                manifold: dict[str, np.ndarray] | None = None) -> dict[str, dict[str, dict[str, float]]]:
+    """IGD / CentroidSpread / CSI raw and aligned: ``metrics`` on the spectrograms and, with the
+    embeddings of :func:`manifold_embeddings`, ``metrics_manifold`` on the t-SNE manifold."""
+    ok = c.usable
+    out = {"metrics": {"raw": metrics_of(c.channels("raw", channels), c.gesture, c.position),
+                       "aligned": metrics_of(c.channels("aligned", channels)[ok], c.gesture[ok], c.position[ok])}}
+    if manifold is not None:
+        out["metrics_manifold"] = {"raw": consistency_metrics(manifold["raw"], c.gesture, c.position),
+                                   "aligned": consistency_metrics(manifold["aligned"], c.gesture[ok], c.position[ok])}
+    return out
+
+
 def summarise(c: Computed, channels: Sequence[str], train: Sequence[str] = ("P1",),
               manifold: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Everything `waveman features` reports, as a JSON-friendly dict (``manifold``: the
@@ -348,11 +361,7 @@ def summarise(c: Computed, channels: Sequence[str], train: Sequence[str] = ("P1"
         "reference_position": ref,
         "correlation_vs_P1": corr,
         "correlation_within_P1": within,
-        "metrics": {"raw": metrics_of(raw, c.gesture, c.position),
-                    "aligned": metrics_of(al[ok], c.gesture[ok], c.position[ok])},
-        **({"metrics_manifold": {"raw": consistency_metrics(manifold["raw"], c.gesture, c.position),
-                                 "aligned": consistency_metrics(manifold["aligned"], c.gesture[ok], c.position[ok])}}
-           if manifold is not None else {}),
+        **consistency(c, channels, manifold),
         "position_error": position_errors(c),
         "user_estimators": user_estimators(c),
         "lateral_travel_m": {g: {p: {"raw": float(np.nanmedian(c.travel[(c.gesture == g) & (c.position == p), 0])),
