@@ -62,8 +62,15 @@ def test_results_schema_groups_and_saved_predictions(folder, tmp_path):
         assert m["held_out_participants"]["test_mean"] == pytest.approx(ok[held].mean())
         near = (d == 1.2) & (users[idx] == "U806")  # the held-out repetitions at the training distance
         assert m["near_heldout"]["num"] == near.sum() > 0
+        assert m["per_participant"]["U810"] == pytest.approx(ok[held].mean())
+        assert m["per_participant"]["U806"] == pytest.approx(ok[(d == 3.0) & (users[idx] == "U806")].mean())
+        with np.load(out / "jobs" / f"{name}__s0__fixed" / "predictions.npz") as z:
+            wrong = held & ~ok
+            pairs = [f"{t}>{p}" for t, p in zip(z["true"][wrong], z["pred"][wrong])]
+        assert m["confusions"] == {k: pairs.count(k) for k in m["confusions"]}  # counts of the saved answers
+        assert sum(m["confusions"].values()) == len(pairs)  # two gestures: at most two kinds of confusion
     md = (out / "report.md").read_text()
-    assert "never trained on (U810)" in md and "3 m" in md
+    assert "never trained on (U810)" in md and "3 m" in md and "Per participant" in md
     assert "<!-- section:cross_distance_holdout -->" in docs.read_text()
     # a rerun reads the saved jobs back
     stamp = (out / "jobs" / "ours__s0__fixed" / "result.json").stat().st_mtime_ns
@@ -162,3 +169,37 @@ def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, t
     assert set(seen) == {"ours"} and seen["ours"] is None
     assert "train" not in json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())["settings"]
     assert "Training options" not in (out / "report.md").read_text()
+
+
+# -- session adaptation ---------------------------------------------------------------------------
+
+def test_sessions_are_participant_and_distance():
+    meta = {"participant": np.array(["U806", "U806", "U810"], dtype=object), "distance_m": np.array([1.2, 3.0, 3.0])}
+    assert list(cd.sessions(meta)) == ["U806@1.2m", "U806@3m", "U810@3m"]
+    assert cd.train_options("baseline", adapt="session") == {"adapt": "session"}
+    assert cd.train_options("ours", "augmented", "session") == {**cd.MHOMEGES_TRAIN["ours"], "adapt": "session"}
+    with pytest.raises(ValueError, match="adapt"):
+        cd.train_options("ours", adapt="per-user")
+
+
+def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, monkeypatch):
+    seen = {}
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        seen[kw["method"]] = (kw.get("train_config"), kw.get("sessions"))
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
+                            holdout_users=["810"], adapt="session", docs=docs, **FAST)
+    for method in ("baseline", "ours"):
+        cfg, sess = seen[method]
+        assert cfg.adapt == "session" and cfg.epochs == 1
+        assert set(sess) == {"U806@1.2m", "U806@3m", "U810@3m"}
+        assert json.loads((out / "jobs" / f"{method}__s0__fixed" / "result.json").read_text())["settings"]["train"] \
+            == {"adapt": "session"}
+    assert res["adapt"] == "session"
+    assert "Session adaptation" in (out / "report.md").read_text()
+    assert "<!-- section:cross_distance_holdout_session -->" in docs.read_text()  # beside the plain run's section

@@ -56,6 +56,9 @@ def register(subparsers) -> None:
     cd.add_argument("--training", choices=("plain", "augmented"), default="plain",
                     help="augmented: train 'ours' with the spectrogram augmentations of "
                          "waveman.evaluate.crossdistance.MHOMEGES_TRAIN")
+    cd.add_argument("--adapt", choices=("none", "session"), default="none",
+                    help="session: test with unsupervised per-session adaptation (session centring + AdaBN, "
+                         "waveman.train.adapt); a session is one participant at one distance")
     cd.add_argument("--out", required=True)
     cd.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cd.set_defaults(func=_cross_distance)
@@ -90,6 +93,6 @@ def _cross_distance(args) -> int:
                    leave_one_distance_out=args.leave_one_distance_out, methods=args.methods,
                    seeds=list(range(args.seeds)), preset=args.preset, epochs=args.epochs, docs=args.docs,
                    command=_command(), enhancer_iterations=args.enhancer_iterations,
-                   training=args.training)
+                   training=args.training, adapt=args.adapt)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

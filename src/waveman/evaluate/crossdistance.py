@@ -15,6 +15,13 @@ Splits (fixed, independent of the seed):
 
 ``leave_one_distance_out``: for each distance of ``test_distances``, train on every other
 distance of the train folder and test on that one.
+
+``results.json``: ``methods.<name>`` holds ``test_mean``/``test_std`` and ``per_distance`` (all
+test-distance rows), the groups ``seen_participants``, ``held_out_participants``,
+``near_heldout`` and ``near_held_out_participants`` (each with its own ``test_mean``,
+``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
+``per_seed``; beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt`` and
+``train_options``. Accuracies are fractions in [0, 1].
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from ..features.align import AlignConfig
 from ..features.spectrogram import FeatureConfig
 
 HELD_OUT_FOLD = 5
+CONFUSIONS = 6  # the most frequent confusions a report lists
 
 #: ``training="augmented"``: TrainConfig options per method on top of the preset (methods not
 #: listed train plainly). Only the aligned pipeline is augmented: its spectrogram windows are
@@ -49,11 +57,27 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
 TRAININGS = ("augmented", "plain")
 
 
-def train_options(method: str, training: str = "plain") -> dict[str, Any]:
-    """The TrainConfig overrides the cross-distance evaluation uses for ``method``."""
+def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
+    """The TrainConfig overrides the cross-distance evaluation uses for ``method``.
+
+    ``adapt="session"``: every method is tested with the unsupervised per-session adaptation of
+    :mod:`waveman.train.adapt` (a session = one participant at one distance)."""
+    from ..train.adapt import ADAPT_MODES
+
     if training not in TRAININGS:
         raise ValueError(f"training: {training!r} is not one of {list(TRAININGS)}")
-    return dict(MHOMEGES_TRAIN.get(method, {})) if training == "augmented" else {}
+    if adapt not in ADAPT_MODES:
+        raise ValueError(f"adapt: {adapt!r} is not one of {list(ADAPT_MODES)}")
+    opts = dict(MHOMEGES_TRAIN.get(method, {})) if training == "augmented" else {}
+    if adapt != "none":
+        opts["adapt"] = adapt
+    return opts
+
+
+def sessions(meta: dict[str, np.ndarray]) -> np.ndarray:
+    """The recording session of every row: participant and distance (one folder of mHomeGes)."""
+    d = np.round(np.asarray(meta["distance_m"], float), 3)
+    return np.asarray([f"{u}@{_key(v)}m" for u, v in zip(np.asarray(meta["participant"]).astype(str), d)], dtype=object)
 
 
 def train_config(method: str, preset: str, epochs: int | None, seed: int, options: dict[str, Any]):
@@ -147,9 +171,12 @@ def splits(meta: dict[str, np.ndarray], train_distances: Sequence[float], test_d
 def score(meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], train_idx: np.ndarray,
           train_distances: Sequence[float], test_distances: Sequence[float]) -> dict[str, Any]:
     """Accuracies from saved predictions: all test-distance rows, per distance, per participant
-    group (seen in training / never trained on) and the near held-out reference."""
+    group (seen in training / never trained on) and the near held-out reference; per participant
+    at the test distances, and the most frequent confusions ("true>answer": count) there of the
+    participants never trained on."""
     idx = np.asarray(pred["index"], np.int64)
-    ok = np.asarray(pred["true"]).astype(str) == np.asarray(pred["pred"]).astype(str)
+    true, answer = np.asarray(pred["true"]).astype(str), np.asarray(pred["pred"]).astype(str)
+    ok = true == answer
     d = np.round(np.asarray(meta["distance_m"], float)[idx], 3)
     user = np.asarray(meta["participant"]).astype(str)
     seen_users = set(user[train_idx].tolist())
@@ -166,8 +193,13 @@ def score(meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], train_idx: n
                 "per_distance": {_key(v): acc(mask & (d == v)) for v in sorted(set(d[mask].tolist()))},
                 "participants": sorted(set(u[mask].tolist()))}
 
+    wrong = far & ~seen & ~ok
+    pairs, counts = np.unique(np.char.add(np.char.add(true[wrong], ">"), answer[wrong]), return_counts=True)
+    top = np.argsort(-counts, kind="stable")[:CONFUSIONS]
     return {"test_mean": acc(far), "num": int(far.sum()),
             "per_distance": {_key(v): acc(far & (d == v)) for v in sorted(set(d[far].tolist()))},
+            "per_participant": {p: acc(far & (u == p)) for p in sorted(set(u[far].tolist()))},
+            "confusions": {str(pairs[i]): int(counts[i]) for i in top},
             "seen_participants": block(far & seen), "held_out_participants": block(far & ~seen),
             "near_heldout": block(near & seen), "near_held_out_participants": block(near & ~seen)}
 
@@ -194,6 +226,11 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     res = agg(runs)
     for g in ("seen_participants", "held_out_participants", "near_heldout", "near_held_out_participants"):
         res[g] = agg([r[g] for r in runs])
+    ps = sorted({p for r in runs for p in r.get("per_participant", {})})
+    res["per_participant"] = {p: _mean_std([r["per_participant"].get(p) for r in runs])[0] for p in ps}
+    pairs = {k for r in runs for k in r.get("confusions", {})}
+    mean_count = {k: float(np.mean([r.get("confusions", {}).get(k, 0) for r in runs])) for k in pairs}
+    res["confusions"] = dict(sorted(mean_count.items(), key=lambda kv: (-kv[1], kv[0]))[:CONFUSIONS])
     res["per_seed"] = runs
     return res
 
@@ -205,11 +242,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    seeds: Sequence[int] = (0,), preset: str = "full", epochs: int | None = None,
                    docs: str | Path | None = None, command: str = "", progress: bool = True,
                    num_threads: int = 1, enhancer_iterations: int | None = None,
-                   training: str = "plain") -> dict[str, Any]:
+                   training: str = "plain", adapt: str = "none") -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
-    with its :data:`MHOMEGES_TRAIN` options on top."""
+    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"`` tests with the
+    unsupervised per-session adaptation (:func:`train_options`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -223,7 +261,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for m in methods:
         if m not in METHOD_SPECS:
             raise ValueError(f"methods: {m!r} is not one of {list(METHOD_SPECS)}")
-    options = {m: train_options(m, training) for m in methods}  # a bad ``training`` fails here
+    options = {m: train_options(m, training, adapt) for m in methods}  # a bad ``training``/``adapt`` fails here
     train_root, test_root = Path(train_data), Path(test_data)
     out = Path(out)
     if leave_one_distance_out and train_root.resolve() != test_root.resolve():
@@ -266,7 +304,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "holdout_users": [f"U{str(u).lstrip('Uu')}" for u in holdout_users],
                                "leave_one_distance_out": bool(leave_one_distance_out),
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
-                               "skipped_files": skipped, "command": command, "training": training,
+                               "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
                                "train_options": options}
     from .report import machine
 
@@ -290,6 +328,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 if rfile.exists():
                     old = json.loads(rfile.read_text())
                     if old.get("settings") == want:  # otherwise made with other settings: redo
+                        with np.load(jd / "predictions.npz") as z:  # rescored: a report follows the current scoring
+                            old.update(score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"],
+                                             f_train, f_test))
                         fold_scores.append(old)
                         continue
                 jd.mkdir(parents=True, exist_ok=True)
@@ -297,7 +338,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 res = fit(fs, tr, method=method, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
                           progress=progress, num_threads=num_threads, device="cpu", labels=sorted(known),
                           enhancer_config=enhancer_config(preset, enhancer_iterations),
-                          train_config=train_config(method, preset, epochs, seed, opts) if opts else None)
+                          train_config=train_config(method, preset, epochs, seed, opts) if opts else None,
+                          sessions=sessions(ds.meta))
                 p = res.predictions
                 np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
                          pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
@@ -318,8 +360,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
-        section = "cross_distance_lodo" if leave_one_distance_out else (
-            "cross_distance_holdout" if holdout_users else "cross_distance")
+        section = ("cross_distance_lodo" if leave_one_distance_out else (
+            "cross_distance_holdout" if holdout_users else "cross_distance")) + ("" if adapt == "none" else f"_{adapt}")
         write_docs(docs, section, results, [], out)
     return results
 
@@ -369,10 +411,14 @@ def markdown(res: dict[str, Any]) -> str:
           "is scored from the saved predictions (`jobs/*/predictions.npz`).", ""]
     opts = {m: o for m, o in res.get("train_options", {}).items() if o}
     if opts:
-        L += ["Training options on top of the preset (`waveman.evaluate.crossdistance.MHOMEGES_TRAIN`, "
-              "`training=\"augmented\"`): "
+        L += [f"Training options on top of the preset (`training=\"{res.get('training', 'plain')}\"`, "
+              f"`adapt=\"{res.get('adapt', 'none')}\"`; `waveman.evaluate.crossdistance.train_options`): "
               + "; ".join(f"{m}: `{json.dumps(o, sort_keys=True)}`" for m, o in opts.items())
               + ("" if set(opts) >= set(res["methods"]) else "; the other methods train with the preset alone") + ".", ""]
+    if res.get("adapt", "none") == "session":
+        L += ["Session adaptation (`waveman.train.adapt`, unsupervised, no label of a test session is used): every "
+              "input has the mean input of its session (one participant at one distance) subtracted, and each "
+              "session is classified with BatchNorm statistics re-estimated on its own inputs (AdaBN).", ""]
     if res.get("skipped_files"):
         L += [f"Reader: {w}" for w in res["skipped_files"]] + [""]
     dists = sorted({k for m in res["methods"].values() for k in m["per_distance"]}, key=float)
@@ -390,6 +436,19 @@ def markdown(res: dict[str, Any]) -> str:
                 _pct(blk["per_distance"].get(d), blk.get("per_distance_std", {}).get(d)) for d in dists)
                 + f" | {_pct(blk['test_mean'], blk.get('test_std'))} | {blk['num']} |")
     L.append("")
+    parts = sorted({p for m in res["methods"].values() for p in m.get("per_participant", {})})
+    if parts:
+        L += ["Per participant at the test distances (%, mean over seeds):", "",
+              "| method | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts)]
+        L += [f"| {n} | " + " | ".join(_pct(m.get("per_participant", {}).get(p)) for p in parts) + " |"
+              for n, m in res["methods"].items()]
+        L.append("")
+    conf = [(n, m["confusions"]) for n, m in res["methods"].items() if m.get("confusions")]
+    if conf:
+        L += ["Most frequent confusions at the test distances, participants never trained on (true > answer: "
+              "instances, mean over seeds):", ""]
+        L += [f"- {n}: " + ", ".join(f"{k.replace('>', ' > ')} {v:.0f}" for k, v in c.items()) for n, c in conf]
+        L.append("")
     if "ours" in res["methods"] and res["methods"]["ours"]["held_out_participants"].get("num"):
         h = res["methods"]["ours"]["held_out_participants"]
         L += [f"Target (issue 6): the aligned pipeline >= 90 % at the test distances for participants it never "

@@ -104,7 +104,8 @@ def write_docs(path: str | Path, section: str, res: dict, figs: Sequence[str], o
     else:
         from .crossdistance import markdown as cd_markdown
 
-        title = "Cross-distance evaluation on real mHomeGes recordings"
+        title = "Cross-distance evaluation on real mHomeGes recordings" + (
+            f" ({res['adapt']} adaptation)" if res.get("adapt", "none") != "none" else "")
         body = cd_markdown(res)
     start, end = f"<!-- section:{section} -->", f"<!-- /section:{section} -->"
     block = f"{start}\n## {title}\n\n{body}\n{end}\n"

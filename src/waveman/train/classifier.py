@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
+from .adapt import ADAPT_MODES, adapt_batchnorm, centre_sessions, session_ids, session_means
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
@@ -72,6 +73,9 @@ class TrainConfig:
     #: ``to_dict`` at their defaults, so configs and checkpoints of plain training are unchanged.
     augment: dict = field(default_factory=dict)
     label_smoothing: float = 0.0
+    #: ``"session"``: unsupervised per-session adaptation when testing (:mod:`waveman.train.adapt`;
+    #: ``fit``/``evaluate`` then need ``sessions``). Left out of ``to_dict`` at ``"none"``.
+    adapt: str = "none"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -92,6 +96,8 @@ class TrainConfig:
         AugmentConfig.from_dict(dict(self.augment))  # unknown keys / bad values: ConfigError naming the field
         if not 0.0 <= self.label_smoothing < 1.0:
             raise ConfigError(f"train.label_smoothing: must be in [0, 1), got {self.label_smoothing}")
+        if self.adapt not in ADAPT_MODES:
+            raise ConfigError(f"train.adapt: {self.adapt!r} is not one of {list(ADAPT_MODES)}")
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -108,7 +114,7 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = to_dict(self)
-        for k, default in (("augment", {}), ("label_smoothing", 0.0)):
+        for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none")):
             if d[k] == default:
                 del d[k]
         return d
@@ -153,6 +159,9 @@ class TrainResult:
     def pipeline(self):
         from ..pipeline import Pipeline
 
+        if self.config.adapt != "none":
+            raise ValueError(f"train.adapt={self.config.adapt!r}: the model expects session-centred inputs and "
+                             "per-session BatchNorm statistics, which the runtime pipeline does not keep")
         return Pipeline(spec=self.spec, model=self.model, classes=self.classes, enhancer=self.enhancer,
                         model_name=self.config.model, model_kwargs=self.config.model_options(
                             len(self.classes), self.spec.shape),
@@ -243,15 +252,16 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         align_method: str | None = None, labels: Sequence[str] | None = None, device: str | None = "auto",
         out_dir: str | Path | None = None, progress: bool = True, num_threads: int | None = 2,
         train_config: TrainConfig | None = None, enhancer_config: EnhancerConfig | None = None,
-        unlabelled_idx=None, cache_dir: str | Path | None = None) -> TrainResult:
+        unlabelled_idx=None, cache_dir: str | Path | None = None, sessions=None) -> TrainResult:
     """Train one model and, if ``test_idx`` is given, evaluate it on those rows.
 
     ``data``: a :class:`FeatureSet` (preferred: featurise once, train many), a Dataset or a path
     (featurised here with the method's spec), or ``{"x": (N,C,H,T), "labels": [...]}``.
     ``train_idx`` defaults to every row. With ``out_dir``: config.json, a checkpoint per epoch
     (an interrupted run resumes from it), enhancer.pt, metrics.json, predictions.npz, model.wvm.
+    ``sessions`` (one id per row; needed with ``adapt="session"``): see :mod:`waveman.train.adapt`.
     Raises ValueError before any training for an empty split, a single class, a class without
-    training samples, or features whose shape does not match the method's input.
+    training samples, features whose shape does not match the method's input, or missing sessions.
     """
     if preset not in PRESETS:
         raise ValueError(f"preset: unknown {preset!r}; choose one of {list(PRESETS)}")
@@ -282,6 +292,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     tr_fit = tr_ok[keep]
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
+    sess = session_ids(sessions, n) if cfg.adapt == "session" else None
 
     out = Path(out_dir) if out_dir else None
     resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": spec.to_dict(),
@@ -315,6 +326,9 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     model = create(cfg.model, **cfg.model_options(len(classes), fs.spec.shape)).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     X = torch.from_numpy(np.ascontiguousarray(x_all[tr_fit])).to(dev)
+    # adapt="session": each training row's session mean, subtracted after any augmentation (which
+    # works on the spectrograms' non-negative counts)
+    M = None if sess is None else torch.from_numpy(session_means(x_all[tr_fit], sess[tr_fit])).to(dev)
     aug = make_augmenter(cfg.augment, fs.spec.features) if cfg.augment and fs.spec.kind == "spectrum" else None
     D = torch.from_numpy(np.asarray(fs.density[tr_fit], np.float32)) if aug is not None else None
     Y = torch.tensor([cls_of[str(v)] for v in fs.labels[tr_fit]], dtype=torch.long, device=dev)
@@ -351,6 +365,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
             xb = X[b]
             if aug is not None:  # its own generator: the order and dropout streams stay as without it
                 xb = aug(xb, torch.Generator().manual_seed(cfg.seed * 15485863 + epoch * 100003 + i), D[b.cpu()])
+            if M is not None:
+                xb = xb - M[b]
             logits = model(xb)
             loss = F.cross_entropy(logits, Y[b], label_smoothing=cfg.label_smoothing)
             opt.zero_grad(set_to_none=True)
@@ -379,7 +395,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
                          enhancer_config=ecfg if cfg.enhance else None, history=history, metrics=metrics,
                          predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out)
     if te is not None:
-        ev = evaluate(result, fs, te, x=x_all, device=dev)
+        ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess)
         metrics.update({k: v for k, v in ev.items() if k != "predictions"})
         result.predictions = ev["predictions"]
     if out is not None:
@@ -387,7 +403,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         if result.predictions:
             np.savez(out / "predictions.npz", **{k: np.asarray(v, dtype=str if v.dtype == object else v.dtype)
                                                  for k, v in result.predictions.items()})
-        result.save(out / "model.wvm")
+        if cfg.adapt == "none":  # an adapted model needs session statistics the runtime does not keep
+            result.save(out / "model.wvm")
     return result
 
 
@@ -412,13 +429,15 @@ def decide(prob: np.ndarray, usable: np.ndarray, classes: Sequence[str], thresho
 
 
 def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, device: str | None = "auto",
-             group_by: Sequence[str] = ("position",)) -> dict[str, Any]:
+             group_by: Sequence[str] = ("position",), sessions=None) -> dict[str, Any]:
     """Accuracy of ``result`` on rows ``idx`` of ``data`` (a FeatureSet featurised with
     ``result.spec``): ``accuracy``, ``per_<column>`` accuracy dicts, ``reject_rate`` (fraction of
     reject samples answered ``"none"``), ``gesture_accuracy`` and ``predictions`` arrays.
 
     ``x`` overrides the inputs (already enhanced); otherwise the enhancer is applied here.
     Unusable rows are predicted ``"none"`` (wrong for a gesture, right for a reject motion).
+    With ``adapt="session"`` the rows of each session in ``idx`` are centred on their own mean and
+    classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``).
     """
     fs = data if isinstance(data, FeatureSet) else extract_features(data, result.spec)
     dev = resolve_device(device)
@@ -431,7 +450,13 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
         xs = xs.copy()
         xs[usable] = apply_enhancer(result.enhancer, xs[usable], device=dev)
     prob = np.zeros((len(idx), len(result.classes)), np.float32)
-    if usable.any():
+    if result.config.adapt == "session":
+        sess = session_ids(sessions, len(fs))[idx]
+        xs = centre_sessions(xs, sess, usable)
+        for s in np.unique(sess[usable]):
+            rows = usable & (sess == s)
+            prob[rows] = predict_proba(adapt_batchnorm(result.model, xs[rows], device=dev), xs[rows], device=dev)
+    elif usable.any():
         prob[usable] = predict_proba(result.model, xs[usable], device=dev)
     pred = decide(prob, usable, result.classes, result.config.confidence_threshold)
     true = np.asarray([str(v) for v in fs.labels[idx]], dtype=object)
