@@ -56,6 +56,9 @@ def test_adabn_takes_the_statistics_of_the_session_and_leaves_the_model_alone():
         assert torch.equal(v, before[k]), k
     xt = torch.from_numpy(x[:5])
     assert torch.equal(adapted(xt), adapted(xt))  # eval mode: dropout off
+    lone = adapt_batchnorm(model, x[:1])  # one row has no variance: the trained statistics stay
+    assert torch.equal(lone[1].running_mean, model[1].running_mean)
+    assert torch.equal(lone[1].running_var, model[1].running_var)
 
 
 def test_bad_adapt_mode_names_the_field():

@@ -71,11 +71,12 @@ def adapt_batchnorm(model: nn.Module, x: np.ndarray, device: str = "cpu") -> nn.
 
     ``x`` (one session, a few hundred rows at most) goes through the model as one batch, so every
     BatchNorm layer takes exactly that batch's mean and variance. The model is returned in eval mode;
-    a model without BatchNorm comes back unchanged, as a copy.
+    a model without BatchNorm, or a session of fewer than two rows (no variance to estimate), comes
+    back unchanged, as a copy.
     """
     m = copy.deepcopy(model).to(device)
     bns = [mod for mod in m.modules() if isinstance(mod, nn.modules.batchnorm._BatchNorm)]
-    if not bns or len(x) == 0:
+    if not bns or len(x) < 2:
         return m.eval()
     for bn in bns:
         bn.reset_running_stats()
