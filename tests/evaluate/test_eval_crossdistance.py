@@ -178,6 +178,8 @@ def test_sessions_are_participant_and_distance():
     assert list(cd.sessions(meta)) == ["U806@1.2m", "U806@3m", "U810@3m"]
     assert cd.train_options("baseline", adapt="session") == {"adapt": "session"}
     assert cd.train_options("ours", "augmented", "session") == {**cd.MHOMEGES_TRAIN["ours"], "adapt": "session"}
+    assert cd.train_options("ours", adapt="self") == {"adapt": "self"}
+    assert cd.train_options("ours", adapt="self-pooled") == {"adapt": "self-pooled"}
     with pytest.raises(ValueError, match="adapt"):
         cd.train_options("ours", adapt="per-user")
 

@@ -6,7 +6,8 @@ import torch
 from torch import nn
 
 from waveman.configio import ConfigError
-from waveman.train.adapt import adapt_batchnorm, centre_sessions, session_ids
+from waveman.train.adapt import (adapt_batchnorm, balanced_assignment, centre_sessions, confident_pseudo_labels,
+                                 self_train, self_train_pooled, session_ids)
 from waveman.train.classifier import TrainConfig, evaluate, fit
 from waveman.train.data import FeatureSet
 
@@ -137,3 +138,121 @@ def test_augmentation_sees_the_spectrograms_and_the_model_the_centred_ones(featu
     assert min(seen["aug_min"]) >= 0.0  # counts: the augmenter works before the session mean comes off
     assert min(seen["model_min"]) < 0.0  # the model trains on centred inputs
     assert res.config.adapt == "session"
+
+
+# -- self-training (adapt="self") ------------------------------------------------------------------
+
+def test_balanced_assignment_undoes_a_bias_common_to_the_session():
+    """Every row's scores carry the same pull towards class 0 (argmax answers 0 for 90 % of them);
+    the balanced assignment gives each class its N/K share back and recovers the true classes."""
+    rng = np.random.default_rng(0)
+    n, k = 200, 4
+    true = np.repeat(np.arange(k), n // k)
+    logits = 1.5 * np.eye(k)[true] + rng.normal(0, 0.3, (n, k))
+    logits[:, 0] += 2.0
+    prob = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    assert (prob.argmax(1) == 0).mean() > 0.7
+    q = balanced_assignment(prob)
+    np.testing.assert_allclose(q.sum(1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(q.sum(0), n / k, rtol=1e-3)
+    assert (q.argmax(1) == true).mean() > 0.95
+
+
+def test_confident_pseudo_labels_keep_the_surest_share_of_each_class():
+    q = np.array([[0.9, 0.1], [0.6, 0.4], [0.8, 0.2], [0.3, 0.7], [0.1, 0.9], [0.45, 0.55]])
+    rows, lab = confident_pseudo_labels(q, keep=0.5)
+    assert rows.tolist() == [0, 4] and lab.tolist() == [0, 1]  # class 0: rows 0, 1, 2 -> 1 kept; class 1: 3, 4, 5
+    rows, lab = confident_pseudo_labels(q, keep=1.0)
+    assert rows.tolist() == list(range(6)) and lab.tolist() == [0, 0, 0, 1, 1, 1]
+
+
+def _blobs(rng, n, angle=0.0, scale=(1.0, 1.0)):
+    """Four Gaussian classes on a square, optionally rotated and stretched (a new session's geometry)."""
+    centres = np.array([[2.0, 0.0], [0.0, 2.0], [-2.0, 0.0], [0.0, -2.0]])
+    y = np.repeat(np.arange(4), n // 4)
+    x = centres[y] + rng.normal(0, 0.6, (len(y), 2))
+    c, s = np.cos(angle), np.sin(angle)
+    x = (x @ np.array([[c, -s], [s, c]]).T) * scale
+    return x.astype(np.float32), y
+
+
+@pytest.fixture(scope="module")
+def blob_model():
+    rng = np.random.default_rng(0)
+    xtr, ytr = _blobs(rng, 800)
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(2, 32, bias=False), nn.BatchNorm1d(32), nn.ReLU(), nn.Linear(32, 4))
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(200):
+        loss = nn.functional.cross_entropy(model(torch.from_numpy(xtr)), torch.from_numpy(ytr))
+        opt.zero_grad(); loss.backward(); opt.step()
+    return model.eval(), xtr, ytr
+
+
+def _acc(m, x, y):
+    with torch.no_grad():
+        return float((m(torch.from_numpy(x)).argmax(1).numpy() == y).mean())
+
+
+def test_self_training_follows_a_session_that_adabn_alone_cannot(blob_model):
+    """A session rotated by 30 degrees: AdaBN (which rescales each feature) cannot undo a rotation,
+    self-training on the session's balanced answers moves the decision boundaries after it
+    (measured: 82.2 -> 87.5 %). The trained model stays as it was, and the same seed gives the
+    same copy."""
+    model, xtr, ytr = blob_model
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    xs, ys = _blobs(np.random.default_rng(1), 400, angle=np.deg2rad(30), scale=(1.0, 0.7))
+
+    def acc(m):
+        return _acc(m, xs, ys)
+
+    a_bn = acc(adapt_batchnorm(model, xs))
+    kw = dict(lr=5e-3, batch_size=64, epochs=10, seed=3)
+    anchors = xtr[::4], ytr[::4]  # every class
+    tuned = self_train(model, xs, *anchors, **kw)
+    a_st = acc(tuned)
+    assert a_bn < 0.85 and a_st > a_bn + 0.03, (a_bn, a_st)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, before[k]), k
+    again = self_train(model, xs, *anchors, **kw)
+    for (k, v), w in zip(tuned.state_dict().items(), again.state_dict().values()):
+        assert torch.equal(v, w), k
+    tiny = self_train(model, xs[:5], *anchors, **kw)  # under two rows per class: AdaBN alone
+    assert torch.equal(tiny[0].weight, model[0].weight)
+
+
+def test_pooled_self_training_learns_from_every_session(blob_model):
+    """Three sessions rotated by 25-35 degrees: one copy fine-tuned on their pooled pseudo-labels
+    answers each of them better than AdaBN alone (measured: 79.8 -> 88.5 %), and leaves the trained
+    model as it was."""
+    model, xtr, ytr = blob_model
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    sessions = [_blobs(np.random.default_rng(10 + i), 200, angle=np.deg2rad(a), scale=(1.0, 0.7))
+                for i, a in enumerate((25, 30, 35))]
+    pooled = self_train_pooled(model, [x for x, _ in sessions], xtr[::4], ytr[::4], lr=5e-3, epochs=10, seed=3)
+    a_bn = np.mean([_acc(adapt_batchnorm(model, x), x, y) for x, y in sessions])
+    a_st = np.mean([_acc(adapt_batchnorm(pooled, x), x, y) for x, y in sessions])
+    assert a_st > a_bn + 0.03, (a_bn, a_st)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, before[k]), k
+
+
+def test_evaluate_self_trains_each_session_without_touching_the_model(features, split, adapted):
+    from dataclasses import replace
+
+    res, sess = adapted
+    selfres = replace(res, config=replace(res.config, adapt="self"))
+    state = {k: v.clone() for k, v in res.model.state_dict().items()}
+    a = evaluate(res, features, split[1], sessions=sess)
+    b = evaluate(selfres, features, split[1], sessions=sess)
+    assert np.abs(a["predictions"]["prob"] - b["predictions"]["prob"]).max() > 1e-3  # the fine-tuned copies answer
+    assert b["gesture_accuracy"] > 2.5 / len(res.classes), b["gesture_accuracy"]
+    for k, v in res.model.state_dict().items():
+        assert torch.equal(v, state[k]), k
+    c = evaluate(selfres, features, split[1], sessions=sess)
+    np.testing.assert_array_equal(b["predictions"]["prob"], c["predictions"]["prob"])
+    pooled = evaluate(replace(res, config=replace(res.config, adapt="self-pooled")), features, split[1], sessions=sess)
+    assert np.abs(pooled["predictions"]["prob"] - b["predictions"]["prob"]).max() > 1e-3
+    assert pooled["gesture_accuracy"] > 2.5 / len(res.classes), pooled["gesture_accuracy"]
+    for k, v in res.model.state_dict().items():
+        assert torch.equal(v, state[k]), k

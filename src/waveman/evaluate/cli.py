@@ -56,9 +56,11 @@ def register(subparsers) -> None:
     cd.add_argument("--training", choices=("plain", "augmented"), default="plain",
                     help="augmented: train 'ours' with the spectrogram augmentations of "
                          "waveman.evaluate.crossdistance.MHOMEGES_TRAIN")
-    cd.add_argument("--adapt", choices=("none", "session"), default="none",
+    cd.add_argument("--adapt", choices=("none", "session", "self", "self-pooled"), default="none",
                     help="session: test with unsupervised per-session adaptation (session centring + AdaBN, "
-                         "waveman.train.adapt); a session is one participant at one distance")
+                         "waveman.train.adapt); self: the same plus self-training on each session's balanced, "
+                         "confident answers; self-pooled: self-training on the answers of all test sessions "
+                         "at once; a session is one participant at one distance")
     cd.add_argument("--out", required=True)
     cd.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cd.set_defaults(func=_cross_distance)

@@ -60,8 +60,9 @@ TRAININGS = ("augmented", "plain")
 def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method``.
 
-    ``adapt="session"``: every method is tested with the unsupervised per-session adaptation of
-    :mod:`waveman.train.adapt` (a session = one participant at one distance)."""
+    ``adapt="session"`` or ``"self"``: every method is tested with the unsupervised per-session
+    adaptation of :mod:`waveman.train.adapt` (a session = one participant at one distance; ``"self"``
+    adds self-training on the session's own answers)."""
     from ..train.adapt import ADAPT_MODES
 
     if training not in TRAININGS:
@@ -246,8 +247,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
-    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"`` tests with the
-    unsupervised per-session adaptation (:func:`train_options`)."""
+    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"`` or ``"self"`` tests with
+    the unsupervised per-session adaptation (:func:`train_options`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -415,10 +416,19 @@ def markdown(res: dict[str, Any]) -> str:
               f"`adapt=\"{res.get('adapt', 'none')}\"`; `waveman.evaluate.crossdistance.train_options`): "
               + "; ".join(f"{m}: `{json.dumps(o, sort_keys=True)}`" for m, o in opts.items())
               + ("" if set(opts) >= set(res["methods"]) else "; the other methods train with the preset alone") + ".", ""]
-    if res.get("adapt", "none") == "session":
+    if res.get("adapt", "none") != "none":
         L += ["Session adaptation (`waveman.train.adapt`, unsupervised, no label of a test session is used): every "
               "input has the mean input of its session (one participant at one distance) subtracted, and each "
-              "session is classified with BatchNorm statistics re-estimated on its own inputs (AdaBN).", ""]
+              "session is classified with BatchNorm statistics re-estimated on its own inputs (AdaBN)."
+              + (" Self-training (`adapt=\"self\"`): each session is then answered by a copy of the model "
+                 "fine-tuned on the session's class-balanced, more confident half of its own answers (pseudo-labels) "
+                 "together with labelled training rows, and adapted with AdaBN again."
+                 if res["adapt"] == "self" else "")
+              + (" Pooled self-training (`adapt=\"self-pooled\"`): the balanced, more confident half of every test "
+                 "session's answers is pooled, one copy of the model is fine-tuned on the pool together with "
+                 "labelled training rows, in two rounds (each labels with the previous copy), and each session is "
+                 "answered by that copy after AdaBN on the session."
+                 if res["adapt"] == "self-pooled" else ""), ""]
     if res.get("skipped_files"):
         L += [f"Reader: {w}" for w in res["skipped_files"]] + [""]
     dists = sorted({k for m in res["methods"].values() for k in m["per_distance"]}, key=float)

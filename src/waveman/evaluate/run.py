@@ -104,8 +104,10 @@ def write_docs(path: str | Path, section: str, res: dict, figs: Sequence[str], o
     else:
         from .crossdistance import markdown as cd_markdown
 
-        title = "Cross-distance evaluation on real mHomeGes recordings" + (
-            f" ({res['adapt']} adaptation)" if res.get("adapt", "none") != "none" else "")
+        adapt = {"none": "", "session": " (session adaptation)",
+                 "self": " (session adaptation and self-training)",
+                 "self-pooled": " (session adaptation and pooled self-training)"}.get(res.get("adapt", "none"), "")
+        title = "Cross-distance evaluation on real mHomeGes recordings" + adapt
         body = cd_markdown(res)
     start, end = f"<!-- section:{section} -->", f"<!-- /section:{section} -->"
     block = f"{start}\n## {title}\n\n{body}\n{end}\n"

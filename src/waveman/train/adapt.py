@@ -1,11 +1,12 @@
-"""Unsupervised per-session adaptation (``TrainConfig.adapt = "session"``), used when testing.
+"""Unsupervised per-session adaptation (``TrainConfig.adapt``: ``"session"``, ``"self"``,
+``"self-pooled"``), used when testing.
 
 A *session* is one person recorded at one place: for mHomeGes, one participant at one distance
 (one folder of the recordings). Much of what differs between the sessions of one data set is
 common to every gesture in the session: radar height and tilt (the participants' median point
 height ranges from -0.33 m to +0.57 m), the viewing angle, which changes every radial velocity,
-and the point density. Two unsupervised steps take that common part out. Neither uses a label of
-the session it adapts to.
+and the point density. Two unsupervised steps take that common part out; a third adapts the
+decision boundaries to the session. None uses a label of the session it adapts to.
 
 1. **Session centring** (:func:`centre_sessions`): every input has its session's mean input
    subtracted, so the classifier sees how a gesture differs from that session's average gesture.
@@ -14,28 +15,52 @@ the session it adapts to.
    Domain Adaptation", ICLR-W 2017): the BatchNorm statistics of the trained model are
    re-estimated on the session's inputs before the session is classified. The weights stay as
    trained.
+3. **Self-training** (``adapt="self"`` adds it; :func:`self_train`): the session's AdaBN answers
+   are made class-balanced by Sinkhorn-Knopp scaling (:func:`balanced_assignment`; the balanced
+   pseudo-labels of Asano et al., "Self-labelling via simultaneous clustering and representation
+   learning", ICLR 2020), the more confident half of each class is kept as pseudo-labels
+   (:func:`confident_pseudo_labels`), and a copy of the model is fine-tuned for a few epochs on
+   them together with labelled training rows (the anchors, which keep it from drifting), then
+   adapted with AdaBN again. The session is answered by that copy; the trained model is unchanged.
+   ``adapt="self-pooled"`` (:func:`self_train_pooled`) pools the pseudo-labels of every test
+   session instead and fine-tunes one copy on them, in two rounds; each session is then answered
+   by that copy after AdaBN on the session. That needs the whole test set before any answer: the
+   setting of unsupervised domain adaptation, not of a robot meeting one new person.
 
 Assumption: the rows of a session cover the gestures about evenly (in mHomeGes every person
 recorded every gesture at every distance). On a session of one gesture, centring would remove
-the gesture itself. A deployment would keep a running mean per user and place instead.
+the gesture itself, and the balanced assignment would spread it over every class. A deployment
+would keep a running mean per user and place instead. All three steps are transductive: a session
+is answered after all of its recordings are in.
 """
 
 from __future__ import annotations
 
 import copy
+import zlib
 from typing import Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
-ADAPT_MODES = ("none", "session")
+ADAPT_MODES = ("none", "session", "self", "self-pooled")
+
+#: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels kept (the most
+#: confident), the fine-tuning epochs, the number of labelled training rows mixed in, and the
+#: fine-tuning learning rate as a fraction of the training one.
+SELF_TRAIN_KEEP = 0.5
+SELF_TRAIN_EPOCHS = 3
+SELF_TRAIN_ANCHORS = 2000
+SELF_TRAIN_LR_SCALE = 0.5
+#: Rounds of pooled self-training (``adapt="self-pooled"``): each labels with the previous round's copy.
+SELF_TRAIN_ROUNDS = 2
 
 
 def session_ids(sessions: Sequence, n: int) -> np.ndarray:
     """``sessions`` as an array of ``n`` strings; a clear error when it is missing or the wrong length."""
     if sessions is None:
-        raise ValueError("adapt='session' needs the session of every row (sessions=...)")
+        raise ValueError("adapt='session'/'self' needs the session of every row (sessions=...)")
     s = np.asarray([str(v) for v in sessions], dtype=object)
     if len(s) != n:
         raise ValueError(f"sessions: {len(s)} entries for {n} rows")
@@ -86,3 +111,110 @@ def adapt_batchnorm(model: nn.Module, x: np.ndarray, device: str = "cpu") -> nn.
         bn.train()  # only the BatchNorm layers update; dropout stays off
     m(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)).to(device))
     return m.eval()
+
+
+def balanced_assignment(prob: np.ndarray, iters: int = 50) -> np.ndarray:
+    """``prob`` (N, K) rescaled by Sinkhorn-Knopp iterations until every class holds N/K of the mass
+    and every row still sums to 1 (rows and columns alternately normalised; Cuturi, NeurIPS 2013)."""
+    q = np.asarray(prob, np.float64) + 1e-12
+    n, k = q.shape
+    for _ in range(iters):
+        q *= (n / k) / q.sum(0, keepdims=True)
+        q /= q.sum(1, keepdims=True)
+    return q
+
+
+def confident_pseudo_labels(q: np.ndarray, keep: float = SELF_TRAIN_KEEP) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, labels): each row's most likely class under ``q``, keeping for each class the
+    ``keep`` share of its rows (at least one) with the highest ``q``."""
+    lab = q.argmax(1)
+    conf = q[np.arange(len(q)), lab]
+    rows = []
+    for c in np.unique(lab):
+        ic = np.flatnonzero(lab == c)
+        rows.append(ic[np.argsort(-conf[ic], kind="stable")[:max(1, int(len(ic) * keep))]])
+    rows = np.sort(np.concatenate(rows)) if rows else np.zeros(0, np.int64)
+    return rows, lab[rows]
+
+
+def session_seed(seed: int, session: str) -> int:
+    """A per-session seed: the same session gets the same fine-tuning in every run."""
+    return (int(seed) * 1000003 + zlib.crc32(str(session).encode())) % (2 ** 31)
+
+
+def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TRAIN_KEEP,
+                          device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+    """(rows, labels) of one session ``x``: ``model``'s AdaBN answers, made class-balanced, the
+    ``keep`` share of each class kept; empty for a session with fewer rows than two per class."""
+    if len(x) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    with torch.no_grad():
+        m = adapt_batchnorm(model, x, device=device)
+        prob = torch.softmax(m(torch.from_numpy(np.ascontiguousarray(x, np.float32)).to(device)), 1).cpu().numpy()
+    if len(x) < 2 * prob.shape[1]:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return confident_pseudo_labels(balanced_assignment(prob), keep)
+
+
+def fine_tune(model: nn.Module, x: np.ndarray, y: np.ndarray, *, lr: float, batch_size: int = 64,
+              label_smoothing: float = 0.0, epochs: int = SELF_TRAIN_EPOCHS, seed: int = 0,
+              device: str = "cpu") -> nn.Module:
+    """A copy of ``model`` trained ``epochs`` more on ``x``/``y`` (Adam at ``lr``); ``model`` is unchanged."""
+    xa = torch.from_numpy(np.ascontiguousarray(x, np.float32)).to(device)
+    ya = torch.from_numpy(np.asarray(y, np.int64)).to(device)
+    m = copy.deepcopy(model).to(device)
+    opt = torch.optim.Adam(m.parameters(), lr=lr)
+    with torch.random.fork_rng(devices=[]), torch.enable_grad():  # trains even when called under no_grad
+        torch.manual_seed(seed)  # dropout masks; the global stream is left as it was
+        g = torch.Generator().manual_seed(seed)
+        for _ in range(epochs):
+            m.train()
+            perm = torch.randperm(len(xa), generator=g).to(device)
+            for i in range(0, len(xa), batch_size):
+                b = perm[i:i + batch_size]
+                if b.numel() < 2:  # BatchNorm needs two samples
+                    continue
+                loss = nn.functional.cross_entropy(m(xa[b]), ya[b], label_smoothing=label_smoothing)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+    return m.eval()
+
+
+def self_train(model: nn.Module, x: np.ndarray, anchor_x: np.ndarray, anchor_y: np.ndarray, *, lr: float,
+               batch_size: int = 64, label_smoothing: float = 0.0, epochs: int = SELF_TRAIN_EPOCHS,
+               keep: float = SELF_TRAIN_KEEP, seed: int = 0, device: str = "cpu") -> nn.Module:
+    """A copy of ``model`` fitted to one session ``x`` without its labels (``adapt="self"``, step 3
+    of the module docstring): balanced, confident pseudo-labels from the AdaBN answers,
+    ``epochs`` of fine-tuning on them plus the labelled ``anchor_x``/``anchor_y``, AdaBN again. A
+    session with fewer rows than two per class gets AdaBN alone."""
+    rows, lab = session_pseudo_labels(model, x, keep, device)
+    if rows.size == 0:
+        return adapt_batchnorm(model, x, device=device)
+    m = fine_tune(model, np.concatenate([anchor_x, x[rows]]), np.concatenate([anchor_y, lab]), lr=lr,
+                  batch_size=batch_size, label_smoothing=label_smoothing, epochs=epochs, seed=seed, device=device)
+    return adapt_batchnorm(m, x, device=device)
+
+
+def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x: np.ndarray, anchor_y: np.ndarray,
+                      *, lr: float, rounds: int = SELF_TRAIN_ROUNDS, batch_size: int = 64, label_smoothing: float = 0.0,
+                      epochs: int = SELF_TRAIN_EPOCHS, keep: float = SELF_TRAIN_KEEP, seed: int = 0,
+                      device: str = "cpu") -> nn.Module:
+    """One copy of ``model`` fitted to every test session at once (``adapt="self-pooled"``).
+
+    Each round takes every session's balanced, confident pseudo-labels (from that session's AdaBN
+    answers of the current copy), pools them, and fine-tunes a fresh copy of ``model`` on the pool
+    plus the anchors; the next round labels with that copy. The caller adapts the result to each
+    session with AdaBN before it answers. Pooling gives the fine-tuning every session's rows, not
+    a few dozen: the copy learns what the new participants share, not one session's quirks.
+    """
+    cur = model
+    for r in range(rounds):
+        xs, ys = [anchor_x], [np.asarray(anchor_y, np.int64)]
+        for x in sessions:
+            rows, lab = session_pseudo_labels(cur, x, keep, device)
+            xs.append(x[rows])
+            ys.append(lab.astype(np.int64))
+        cur = fine_tune(model, np.concatenate(xs), np.concatenate(ys), lr=lr, batch_size=batch_size,
+                        label_smoothing=label_smoothing, epochs=epochs, seed=seed + r, device=device)
+    return cur

@@ -29,7 +29,8 @@ import torch.nn.functional as F
 from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
-from .adapt import ADAPT_MODES, adapt_batchnorm, centre_sessions, session_ids, session_means
+from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_LR_SCALE, adapt_batchnorm, centre_sessions,
+                    self_train, self_train_pooled, session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
@@ -73,8 +74,11 @@ class TrainConfig:
     #: ``to_dict`` at their defaults, so configs and checkpoints of plain training are unchanged.
     augment: dict = field(default_factory=dict)
     label_smoothing: float = 0.0
-    #: ``"session"``: unsupervised per-session adaptation when testing (:mod:`waveman.train.adapt`;
-    #: ``fit``/``evaluate`` then need ``sessions``). Left out of ``to_dict`` at ``"none"``.
+    #: ``"session"``: unsupervised per-session adaptation when testing (session centring + AdaBN);
+    #: ``"self"``: the same plus self-training on each session's balanced, confident answers;
+    #: ``"self-pooled"``: self-training on the pooled answers of all test sessions at once
+    #: (:mod:`waveman.train.adapt`; ``fit``/``evaluate`` then need ``sessions``). Left out of
+    #: ``to_dict`` at ``"none"``.
     adapt: str = "none"
 
     def __post_init__(self) -> None:
@@ -259,7 +263,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     (featurised here with the method's spec), or ``{"x": (N,C,H,T), "labels": [...]}``.
     ``train_idx`` defaults to every row. With ``out_dir``: config.json, a checkpoint per epoch
     (an interrupted run resumes from it), enhancer.pt, metrics.json, predictions.npz, model.wvm.
-    ``sessions`` (one id per row; needed with ``adapt="session"``): see :mod:`waveman.train.adapt`.
+    ``sessions`` (one id per row; needed with ``adapt="session"`` or ``"self"``): see :mod:`waveman.train.adapt`.
     Raises ValueError before any training for an empty split, a single class, a class without
     training samples, features whose shape does not match the method's input, or missing sessions.
     """
@@ -292,7 +296,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     tr_fit = tr_ok[keep]
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
-    sess = session_ids(sessions, n) if cfg.adapt == "session" else None
+    sess = session_ids(sessions, n) if cfg.adapt != "none" else None
 
     out = Path(out_dir) if out_dir else None
     resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": spec.to_dict(),
@@ -326,7 +330,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     model = create(cfg.model, **cfg.model_options(len(classes), fs.spec.shape)).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     X = torch.from_numpy(np.ascontiguousarray(x_all[tr_fit])).to(dev)
-    # adapt="session": each training row's session mean, subtracted after any augmentation (which
+    # adapt="session"/"self": each training row's session mean, subtracted after any augmentation (which
     # works on the spectrograms' non-negative counts)
     M = None if sess is None else torch.from_numpy(session_means(x_all[tr_fit], sess[tr_fit])).to(dev)
     aug = make_augmenter(cfg.augment, fs.spec.features) if cfg.augment and fs.spec.kind == "spectrum" else None
@@ -437,7 +441,10 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
     ``x`` overrides the inputs (already enhanced); otherwise the enhancer is applied here.
     Unusable rows are predicted ``"none"`` (wrong for a gesture, right for a reject motion).
     With ``adapt="session"`` the rows of each session in ``idx`` are centred on their own mean and
-    classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``).
+    classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``);
+    ``adapt="self"`` classifies each session with a copy self-trained on it (:func:`~waveman.train.adapt.self_train`),
+    ``adapt="self-pooled"`` with one copy self-trained on all of them (:func:`~waveman.train.adapt.self_train_pooled`);
+    both use :data:`~waveman.train.adapt.SELF_TRAIN_ANCHORS` centred training rows as the labelled anchors.
     """
     fs = data if isinstance(data, FeatureSet) else extract_features(data, result.spec)
     dev = resolve_device(device)
@@ -450,12 +457,28 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
         xs = xs.copy()
         xs[usable] = apply_enhancer(result.enhancer, xs[usable], device=dev)
     prob = np.zeros((len(idx), len(result.classes)), np.float32)
-    if result.config.adapt == "session":
-        sess = session_ids(sessions, len(fs))[idx]
+    cfg = result.config
+    if cfg.adapt != "none":
+        sess_all = session_ids(sessions, len(fs))
+        sess = sess_all[idx]
         xs = centre_sessions(xs, sess, usable)
-        for s in np.unique(sess[usable]):
+        names = np.unique(sess[usable])
+        if cfg.adapt in ("self", "self-pooled"):
+            ax, ay = _anchors(result, fs, x, sess_all, dev)
+            tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
+                        label_smoothing=cfg.label_smoothing, device=dev)
+        if cfg.adapt == "self-pooled":
+            pooled = self_train_pooled(result.model, [xs[usable & (sess == s)] for s in names], ax, ay,
+                                       seed=cfg.seed, **tune)
+        for s in names:
             rows = usable & (sess == s)
-            prob[rows] = predict_proba(adapt_batchnorm(result.model, xs[rows], device=dev), xs[rows], device=dev)
+            if cfg.adapt == "self-pooled":
+                m = adapt_batchnorm(pooled, xs[rows], device=dev)
+            elif cfg.adapt == "self":
+                m = self_train(result.model, xs[rows], ax, ay, seed=session_seed(cfg.seed, s), **tune)
+            else:
+                m = adapt_batchnorm(result.model, xs[rows], device=dev)
+            prob[rows] = predict_proba(m, xs[rows], device=dev)
     elif usable.any():
         prob[usable] = predict_proba(result.model, xs[usable], device=dev)
     pred = decide(prob, usable, result.classes, result.config.confidence_threshold)
@@ -472,6 +495,23 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
             out[f"per_{col}"] = {str(v): float(correct[(vals == v) & ~rej].mean()) for v in sorted(set(vals[~rej]))}
     out["predictions"] = {"index": idx, "true": true, "pred": pred, "prob": prob, "usable": usable}
     return out
+
+
+def _anchors(result: TrainResult, fs: FeatureSet, x: np.ndarray | None, sessions: np.ndarray,
+             dev: str) -> tuple[np.ndarray, np.ndarray]:
+    """The labelled rows self-training mixes in: up to SELF_TRAIN_ANCHORS of the training rows (a fixed
+    draw per seed), enhanced and centred on their sessions exactly as in training."""
+    tr = np.asarray(result.train_idx, np.int64)
+    if x is None:
+        xt = fs.x[tr].copy()
+        if result.enhancer is not None:
+            xt = apply_enhancer(result.enhancer, xt, device=dev)
+    else:
+        xt = x[tr]
+    xt = centre_sessions(xt, sessions[tr])
+    pick = np.sort(np.random.default_rng(result.config.seed).permutation(len(tr))[:SELF_TRAIN_ANCHORS])
+    cls_of = {c: i for i, c in enumerate(result.classes)}
+    return xt[pick], np.array([cls_of[str(v)] for v in fs.labels[tr[pick]]], np.int64)
 
 
 def _load_or_fit_enhancer(out: Path | None, fs: FeatureSet, pool: np.ndarray, ecfg: EnhancerConfig, seed: int,
