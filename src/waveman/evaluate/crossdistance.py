@@ -60,9 +60,9 @@ TRAININGS = ("augmented", "plain")
 def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method``.
 
-    ``adapt="session"`` or ``"self"``: every method is tested with the unsupervised per-session
+    ``adapt`` other than ``"none"``: every method is tested with the unsupervised per-session
     adaptation of :mod:`waveman.train.adapt` (a session = one participant at one distance; ``"self"``
-    adds self-training on the session's own answers)."""
+    and ``"self-pooled"`` add self-training on the sessions' own answers)."""
     from ..train.adapt import ADAPT_MODES
 
     if training not in TRAININGS:
@@ -247,8 +247,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
-    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"`` or ``"self"`` tests with
-    the unsupervised per-session adaptation (:func:`train_options`)."""
+    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"``, ``"self"`` or ``"self-pooled"``
+    tests with the unsupervised per-session adaptation (:func:`train_options`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
