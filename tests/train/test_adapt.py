@@ -140,7 +140,7 @@ def test_augmentation_sees_the_spectrograms_and_the_model_the_centred_ones(featu
     assert res.config.adapt == "session"
 
 
-# -- self-training (adapt="self") ------------------------------------------------------------------
+# -- self-training (adapt="self", "self-pooled") -----------------------------------------------------
 
 def test_balanced_assignment_undoes_a_bias_common_to_the_session():
     """Every row's scores carry the same pull towards class 0 (argmax answers 0 for 90 % of them);
@@ -202,15 +202,11 @@ def test_self_training_follows_a_session_that_adabn_alone_cannot(blob_model):
     model, xtr, ytr = blob_model
     before = {k: v.clone() for k, v in model.state_dict().items()}
     xs, ys = _blobs(np.random.default_rng(1), 400, angle=np.deg2rad(30), scale=(1.0, 0.7))
-
-    def acc(m):
-        return _acc(m, xs, ys)
-
-    a_bn = acc(adapt_batchnorm(model, xs))
+    a_bn = _acc(adapt_batchnorm(model, xs), xs, ys)
     kw = dict(lr=5e-3, batch_size=64, epochs=10, seed=3)
     anchors = xtr[::4], ytr[::4]  # every class
     tuned = self_train(model, xs, *anchors, **kw)
-    a_st = acc(tuned)
+    a_st = _acc(tuned, xs, ys)
     assert a_bn < 0.85 and a_st > a_bn + 0.03, (a_bn, a_st)
     for k, v in model.state_dict().items():
         assert torch.equal(v, before[k]), k

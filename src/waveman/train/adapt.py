@@ -46,9 +46,9 @@ from torch import nn
 
 ADAPT_MODES = ("none", "session", "self", "self-pooled")
 
-#: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels kept (the most
-#: confident), the fine-tuning epochs, the number of labelled training rows mixed in, and the
-#: fine-tuning learning rate as a fraction of the training one.
+#: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels
+#: kept (the most confident), the fine-tuning epochs, the number of labelled training rows mixed
+#: in, and the fine-tuning learning rate as a fraction of the training one.
 SELF_TRAIN_KEEP = 0.5
 SELF_TRAIN_EPOCHS = 3
 SELF_TRAIN_ANCHORS = 2000
@@ -60,7 +60,7 @@ SELF_TRAIN_ROUNDS = 2
 def session_ids(sessions: Sequence, n: int) -> np.ndarray:
     """``sessions`` as an array of ``n`` strings; a clear error when it is missing or the wrong length."""
     if sessions is None:
-        raise ValueError("adapt='session'/'self' needs the session of every row (sessions=...)")
+        raise ValueError("adapt other than 'none' needs the session of every row (sessions=...)")
     s = np.asarray([str(v) for v in sessions], dtype=object)
     if len(s) != n:
         raise ValueError(f"sessions: {len(s)} entries for {n} rows")
@@ -146,14 +146,13 @@ def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TR
                           device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
     """(rows, labels) of one session ``x``: ``model``'s AdaBN answers, made class-balanced, the
     ``keep`` share of each class kept; empty for a session with fewer rows than two per class."""
+    none = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if len(x) < 2:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return none
     with torch.no_grad():
         m = adapt_batchnorm(model, x, device=device)
         prob = torch.softmax(m(torch.from_numpy(np.ascontiguousarray(x, np.float32)).to(device)), 1).cpu().numpy()
-    if len(x) < 2 * prob.shape[1]:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return confident_pseudo_labels(balanced_assignment(prob), keep)
+    return none if len(x) < 2 * prob.shape[1] else confident_pseudo_labels(balanced_assignment(prob), keep)
 
 
 def fine_tune(model: nn.Module, x: np.ndarray, y: np.ndarray, *, lr: float, batch_size: int = 64,
