@@ -69,8 +69,16 @@ def test_results_schema_groups_and_saved_predictions(folder, tmp_path):
             pairs = [f"{t}>{p}" for t, p in zip(z["true"][wrong], z["pred"][wrong])]
         assert m["confusions"] == {k: pairs.count(k) for k in m["confusions"]}  # counts of the saved answers
         assert sum(m["confusions"].values()) == len(pairs)  # two gestures: at most two kinds of confusion
+    # the late fusion of the two views, recomputed here from the two saved files
+    with np.load(out / "jobs" / "ours__s0__fixed" / "predictions.npz") as a, \
+            np.load(out / "jobs" / "baseline__s0__fixed" / "predictions.npz") as b:
+        fused = a["classes"][np.argmax(np.log(np.clip(a["prob"], 1e-6, None)) * a["usable"][:, None]
+                                       + np.log(np.clip(b["prob"], 1e-6, None)) * b["usable"][:, None], axis=1)]
+        far = meta["distance_m"][a["index"]] == 3.0
+        assert disk["fusion"]["ours+baseline"]["test_mean"] == pytest.approx(np.mean(fused[far] == a["true"][far]))
     md = (out / "report.md").read_text()
     assert "never trained on (U810)" in md and "3 m" in md and "Per participant" in md
+    assert "ours+baseline (late fusion)" in md
     assert "<!-- section:cross_distance_holdout -->" in docs.read_text()
     # a rerun reads the saved jobs back
     stamp = (out / "jobs" / "ours__s0__fixed" / "result.json").stat().st_mtime_ns
@@ -205,3 +213,95 @@ def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, 
     assert res["adapt"] == "session"
     assert "Session adaptation" in (out / "report.md").read_text()
     assert "<!-- section:cross_distance_holdout_session -->" in docs.read_text()  # beside the plain run's section
+
+
+# -- Table III ablation rows on real recordings ---------------------------------------------------
+
+def test_ablation_variants_train_with_their_switches_and_their_base_spec(small_folder, tmp_path, monkeypatch):
+    trained = {}
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        res = real_fit(*a, **kw)
+        trained.setdefault(kw["method"], []).append((res.config, res.spec))
+        return res
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    with pytest.raises(ValueError, match="alignment\\+enhancement"):  # the error lists the variants
+        cd.cross_distance(small_folder, small_folder, tmp_path / "x", train_distances=[1.2], test_distances=[3.0],
+                          methods=["enhancement"], **FAST)
+    assert not trained  # rejected before any training
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    for adapt in ("none", "session"):  # the plain fit call and the train_config path
+        res = cd.cross_distance(small_folder, small_folder, out / adapt, train_distances=[1.2], test_distances=[3.0],
+                                holdout_users=["810"], methods=["alignment", "attention"], adapt=adapt, docs=docs,
+                                **FAST)
+        assert res["methods"]["alignment"]["variant"] == {"method": "ours", "attention": "none", "enhance": False}
+        assert res["methods"]["attention"]["variant"] == {"method": "baseline", "attention": "dbca"}
+        job = json.loads((out / adapt / "jobs" / "alignment__s0__fixed" / "result.json").read_text())
+        assert job["settings"]["variant"] == {"attention": "none", "enhance": False}
+    (a_plain, a_spec), (a_sess, _) = trained["ours"]
+    (b_plain, b_spec), (b_sess, _) = trained["baseline"]
+    for cfg in (a_plain, a_sess):
+        assert cfg.attention == "none" and not cfg.enhance and cfg.align_method == "paper"
+    for cfg in (b_plain, b_sess):
+        assert cfg.attention == "dbca" and not cfg.enhance and cfg.align_method == "none"
+    assert a_sess.adapt == "session" and a_plain.adapt == "none"
+    assert a_spec.key() == cd.mhomeges_spec("ours").key() and b_spec.key() == cd.mhomeges_spec("baseline").key()
+    text = docs.read_text()
+    assert "<!-- section:cross_distance_holdout_ablation -->" in text
+    assert "<!-- section:cross_distance_holdout_session_ablation -->" in text
+    assert cd.docs_section(["baseline", "ours"], ["810"], False, "session") == "cross_distance_holdout_session"
+    assert cd.docs_section(["ours", "alignment"], [], False, "self-pooled", "augmented") \
+        == "cross_distance_self-pooled_augmented_ablation"
+
+
+def _saved(path: Path, index, prob, usable, pred):
+    path.mkdir(parents=True)
+    classes = np.array(["down", "push"])
+    np.savez(path / "predictions.npz", index=np.asarray(index), true=np.array(["push"] * len(index)),
+             pred=np.asarray(pred), prob=np.asarray(prob, np.float32), usable=np.asarray(usable), classes=classes)
+
+
+def test_fuse_multiplies_probabilities_and_leaves_unusable_rows_to_the_other_model(tmp_path):
+    # row 0: a is sure of "down", b mildly of "push" -> down; row 1: a leans to push, b is sure of down -> down;
+    # row 2: unusable for a (zeros) -> b decides; row 3: unusable for both -> a's saved answer
+    _saved(tmp_path / "a", [5, 6, 7, 8], [[0.95, 0.05], [0.45, 0.55], [0, 0], [0, 0]], [True, True, False, False],
+           ["down", "push", "", "?"])
+    _saved(tmp_path / "b", [5, 6, 7, 8], [[0.4, 0.6], [0.9, 0.1], [0.2, 0.8], [0, 0]], [True, True, True, False],
+           ["push", "down", "push", "x"])
+    f = cd.fuse([tmp_path / "a", tmp_path / "b"])
+    assert list(f["index"]) == [5, 6, 7, 8]
+    assert list(f["pred"]) == ["down", "down", "push", "?"]  # row 1: 0.45*0.9 > 0.55*0.1
+    _saved(tmp_path / "c", [5, 6, 7, 9], [[1, 0]] * 4, [True] * 4, ["down"] * 4)
+    with pytest.raises(ValueError, match="same rows"):
+        cd.fuse([tmp_path / "a", tmp_path / "c"])
+    assert cd.fusion_pairs(["baseline", "ours", "alignment", "attention"]) == [
+        ("ours", "baseline"), ("alignment", "baseline")]
+    assert cd.fusion_pairs(["ours", "attention"]) == []
+
+
+def test_co_training_takes_the_baselines_saved_answers_as_the_teacher(small_folder, tmp_path, monkeypatch):
+    seen = {}
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        seen[kw["method"]] = (kw["train_config"].adapt, kw.get("teacher"))
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    run = dict(train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], adapt="co-pooled", **FAST)
+    with pytest.raises(ValueError, match="co-pooled.*baseline"):
+        cd.cross_distance(small_folder, small_folder, tmp_path / "x", methods=["ours"], **run)
+    assert not seen
+    out = tmp_path / "cd"
+    res = cd.cross_distance(small_folder, small_folder, out, methods=["ours", "baseline"], **run)
+    assert seen["baseline"] == ("self-pooled", None)  # the teacher self-trains on its own answers
+    adapt, teacher = seen["ours"]
+    with np.load(out / "jobs" / "baseline__s0__fixed" / "predictions.npz") as z:
+        np.testing.assert_array_equal(teacher, z["prob"])
+    job = json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())
+    assert adapt == "co-pooled" and job["settings"]["train"] == {"adapt": "co-pooled"}
+    assert job["settings"]["teacher"] == "baseline__s0"
+    assert res["train_options"] == {"ours": {"adapt": "co-pooled"}, "baseline": {"adapt": "self-pooled"}}
+    assert "Co-training" in (out / "report.md").read_text()

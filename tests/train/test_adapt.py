@@ -7,7 +7,7 @@ from torch import nn
 
 from waveman.configio import ConfigError
 from waveman.train.adapt import (adapt_batchnorm, balanced_assignment, centre_sessions, confident_pseudo_labels,
-                                 self_train, self_train_pooled, session_ids)
+                                 self_train, self_train_pooled, session_ids, session_pseudo_labels)
 from waveman.train.classifier import TrainConfig, evaluate, fit
 from waveman.train.data import FeatureSet
 
@@ -252,3 +252,69 @@ def test_evaluate_self_trains_each_session_without_touching_the_model(features, 
     assert pooled["gesture_accuracy"] > 2.5 / len(res.classes), pooled["gesture_accuracy"]
     for k, v in res.model.state_dict().items():
         assert torch.equal(v, state[k]), k
+
+
+def _teacher(rng, y, right=0.7, k=4):
+    """A second view's probabilities, right on a ``right`` share of the rows, its errors independent
+    of the model's: the sure class gets 0.7, the others 0.1 each."""
+    sure = np.where(rng.random(len(y)) < right, y, (y + rng.integers(1, k, len(y))) % k)
+    p = np.full((len(y), k), 0.3 / (k - 1))
+    p[np.arange(len(y)), sure] = 0.7
+    return p
+
+
+def test_co_training_labels_with_both_views_and_the_copy_answers_alone(blob_model):
+    """Three sessions rotated by 30-40 degrees and a teacher right on 70 % of the rows, its errors
+    independent of the model's: with the teacher multiplied into the pseudo-labels, the copy
+    (answering alone) beats both pooled self-training on its own answers and the teacher
+    (measured: AdaBN 66.5 %, self-pooled 73.3 %, co-trained 80.0 %)."""
+    model, xtr, ytr = blob_model
+    sessions = [_blobs(np.random.default_rng(20 + i), 200, angle=np.deg2rad(a), scale=(1.0, 0.7))
+                for i, a in enumerate((30, 35, 40))]
+    priors = [_teacher(np.random.default_rng(5 + i), y) for i, (_, y) in enumerate(sessions)]
+    kw = dict(lr=5e-3, epochs=10, seed=3)
+    xs = [x for x, _ in sessions]
+    alone = self_train_pooled(model, xs, xtr[::4], ytr[::4], **kw)
+    co = self_train_pooled(model, xs, xtr[::4], ytr[::4], priors=priors, **kw)
+    a_bn, a_self, a_co = (np.mean([_acc(adapt_batchnorm(m, x), x, y) for x, y in sessions]) for m in (model, alone, co))
+    assert a_co > a_self + 0.04 and a_co > 0.7 + 0.05, (a_bn, a_self, a_co)  # better than either view alone
+    with pytest.raises(ValueError, match="priors"):
+        self_train_pooled(model, xs, xtr[::4], ytr[::4], priors=priors[:2], **kw)
+    with pytest.raises(ValueError, match="prior has shape"):
+        session_pseudo_labels(model, xs[0], prior=priors[0][:10])
+
+
+def test_evaluate_co_pooled_needs_its_teacher(features, split, adapted, monkeypatch):
+    from dataclasses import replace
+
+    res, sess = adapted
+    co = replace(res, config=replace(res.config, adapt="co-pooled"))
+    te = split[1]
+    with pytest.raises(ValueError, match="teacher"):
+        evaluate(co, features, te, sessions=sess)
+    with pytest.raises(ValueError, match="teacher"):
+        evaluate(res, features, te, sessions=sess, teacher=np.ones((len(te), len(res.classes))))
+    with pytest.raises(ValueError, match="shape"):
+        evaluate(co, features, te, sessions=sess, teacher=np.ones((len(te) - 1, len(res.classes))))
+    # each session's rows of the teacher reach the pooled self-training (its effect: the test above);
+    # a row the teacher could not use (zeros) is left to the model
+    import waveman.train.classifier as C
+
+    seen = {}
+    real = C.self_train_pooled
+
+    def spy(model, sessions, *a, priors=None, **kw):
+        seen["x"], seen["priors"] = sessions, priors
+        return real(model, sessions, *a, priors=priors, **kw)
+
+    monkeypatch.setattr(C, "self_train_pooled", spy)
+    teacher = np.random.default_rng(0).dirichlet(np.ones(len(res.classes)), len(te))
+    teacher[0] = 0.0
+    evaluate(co, features, te, sessions=sess, teacher=teacher)
+    use = features.usable[te]
+    names = np.unique(sess[te][use])
+    want = np.where(teacher.sum(1, keepdims=True) > 0, teacher, 1.0)
+    assert len(seen["priors"]) == len(names) == len(seen["x"])
+    for s_, pr, x in zip(names, seen["priors"], seen["x"]):
+        np.testing.assert_allclose(pr, want[use & (sess[te] == s_)])
+        assert len(pr) == len(x)

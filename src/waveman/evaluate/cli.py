@@ -48,7 +48,9 @@ def register(subparsers) -> None:
                     help="participants (e.g. 813,816) left out of training altogether")
     cd.add_argument("--leave-one-distance-out", action="store_true",
                     help="for every distance of --test-distances: train on all other distances of the train folder")
-    cd.add_argument("--methods", type=_names, default=["baseline", "ours"])
+    cd.add_argument("--methods", type=_names, default=["baseline", "ours"],
+                    help="variants of the cross-position protocol: baseline, ours, the Table III ablation rows "
+                         "(alignment, alignment+enhancement, attention) and the Table IV methods")
     cd.add_argument("--seeds", type=int, default=1)
     cd.add_argument("--preset", choices=("quick", "full"), default="full")
     cd.add_argument("--epochs", type=int, default=None)
@@ -56,11 +58,13 @@ def register(subparsers) -> None:
     cd.add_argument("--training", choices=("plain", "augmented"), default="plain",
                     help="augmented: train 'ours' with the spectrogram augmentations of "
                          "waveman.evaluate.crossdistance.MHOMEGES_TRAIN")
-    cd.add_argument("--adapt", choices=("none", "session", "self", "self-pooled"), default="none",
+    cd.add_argument("--adapt", choices=("none", "session", "self", "self-pooled", "co-pooled"), default="none",
                     help="session: test with unsupervised per-session adaptation (session centring + AdaBN, "
                          "waveman.train.adapt); self: the same plus self-training on each session's balanced, "
                          "confident answers; self-pooled: self-training on the answers of all test sessions "
-                         "at once; a session is one participant at one distance")
+                         "at once; co-pooled: the aligned methods self-train on labels from their own and the "
+                         "baseline's answers (co-training; needs baseline in --methods); a session is one "
+                         "participant at one distance")
     cd.add_argument("--out", required=True)
     cd.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cd.set_defaults(func=_cross_distance)

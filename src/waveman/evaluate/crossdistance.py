@@ -16,11 +16,17 @@ Splits (fixed, independent of the seed):
 ``leave_one_distance_out``: for each distance of ``test_distances``, train on every other
 distance of the train folder and test on that one.
 
+``methods``: any variant of the cross-position protocol (:data:`waveman.evaluate.protocol.VARIANTS`):
+``ours`` and ``baseline``, the Table III ablation rows (``alignment``, ``alignment+enhancement``,
+``attention``) and the Table IV methods. A variant trains with its base method's IWR1443 spec
+(:func:`mhomeges_spec`) and its own attention / enhancer switches.
+
 ``results.json``: ``methods.<name>`` holds ``test_mean``/``test_std`` and ``per_distance`` (all
 test-distance rows), the groups ``seen_participants``, ``held_out_participants``,
 ``near_heldout`` and ``near_held_out_participants`` (each with its own ``test_mean``,
 ``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
-``per_seed``; beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt`` and
+``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
+run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt`` and
 ``train_options``. Accuracies are fractions in [0, 1].
 """
 
@@ -57,20 +63,41 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
 TRAININGS = ("augmented", "plain")
 
 
-def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
-    """The TrainConfig overrides the cross-distance evaluation uses for ``method``.
+def variant(name: str) -> tuple[str, dict[str, Any]]:
+    """(base method, its attention / enhancer switches) of a protocol variant; ValueError names them all."""
+    from .protocol import VARIANTS
 
-    ``adapt`` other than ``"none"``: every method is tested with the unsupervised per-session
-    adaptation of :mod:`waveman.train.adapt` (a session = one participant at one distance; ``"self"``
-    and ``"self-pooled"`` add self-training on the sessions' own answers)."""
+    if name not in VARIANTS:
+        raise ValueError(f"methods: {name!r} is not one of {list(VARIANTS)}")
+    kw = dict(VARIANTS[name])
+    return kw.pop("method"), kw
+
+
+def is_aligned(method: str) -> bool:
+    """Whether a protocol variant's features are aligned (the ``ours`` family) rather than raw."""
+    return mhomeges_spec(variant(method)[0]).align_method != "none"
+
+
+def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
+    """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
+
+    ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
+    aligned ablation rows are augmented like ``ours``. ``adapt`` other than ``"none"``: every method
+    is tested with the unsupervised per-session adaptation of :mod:`waveman.train.adapt` (a session =
+    one participant at one distance; ``"self"`` and ``"self-pooled"`` add self-training on the
+    sessions' own answers; ``"co-pooled"``: the aligned methods co-train with ``baseline``'s answers,
+    ``baseline`` and the other raw methods self-train pooled)."""
     from ..train.adapt import ADAPT_MODES
 
+    base, _ = variant(method)
     if training not in TRAININGS:
         raise ValueError(f"training: {training!r} is not one of {list(TRAININGS)}")
     if adapt not in ADAPT_MODES:
         raise ValueError(f"adapt: {adapt!r} is not one of {list(ADAPT_MODES)}")
-    opts = dict(MHOMEGES_TRAIN.get(method, {})) if training == "augmented" else {}
-    if adapt != "none":
+    opts = dict(MHOMEGES_TRAIN.get(base, {})) if training == "augmented" else {}
+    if adapt == "co-pooled":  # the raw pipeline is the teacher: it self-trains on its own answers
+        opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
+    elif adapt != "none":
         opts["adapt"] = adapt
     return opts
 
@@ -247,8 +274,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
-    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"``, ``"self"`` or ``"self-pooled"``
-    tests with the unsupervised per-session adaptation (:func:`train_options`)."""
+    with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"``, ``"self"``, ``"self-pooled"``
+    or ``"co-pooled"`` tests with the unsupervised per-session adaptation (:func:`train_options`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -257,12 +284,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
 
     if preset not in TRAIN_PRESET:
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
-    from ..train.data import METHOD_SPECS
-
-    for m in methods:
-        if m not in METHOD_SPECS:
-            raise ValueError(f"methods: {m!r} is not one of {list(METHOD_SPECS)}")
-    options = {m: train_options(m, training, adapt) for m in methods}  # a bad ``training``/``adapt`` fails here
+    options = {m: train_options(m, training, adapt) for m in methods}  # a bad method/``training``/``adapt`` fails here
+    if adapt == "co-pooled":
+        if "baseline" not in methods or not fusion_pairs(methods):
+            raise ValueError("adapt='co-pooled' co-trains the aligned methods with the raw pipeline: --methods needs "
+                             f"'baseline' and an aligned method, got {list(methods)}")
+        methods = ["baseline"] + [m for m in methods if m != "baseline"]  # the teacher's answers come first
     train_root, test_root = Path(train_data), Path(test_data)
     out = Path(out)
     if leave_one_distance_out and train_root.resolve() != test_root.resolve():
@@ -310,8 +337,11 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     from .report import machine
 
     results["machine"] = machine()
+    # (job folder, training rows, distances) per method, seed and fold: read by the co-training and the fusion
+    saved: dict[tuple[str, int], list[tuple[Path, np.ndarray, list, list]]] = {}
     for method in methods:
-        spec = mhomeges_spec(method)
+        base, switches = variant(method)
+        spec = mhomeges_spec(base)
         fs = extract_features(ds, spec, cache_dir=out / "features", progress=progress)
         runs = []
         for seed in seeds:
@@ -320,12 +350,22 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 tr, te = splits(ds.meta, f_train, f_test, holdout_users)
                 name = f"{method}__s{seed}__" + ("lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed")
                 jd = out / "jobs" / name
+                saved.setdefault((method, seed), []).append((jd, tr, f_train, f_test))
                 rfile = jd / "result.json"
                 want = {"spec": spec.key(), "preset": preset, "epochs": epochs, "enhancer_iterations": enhancer_iterations,
                         "dataset": results["dataset"]["sha256"], "holdout_users": results["holdout_users"]}
                 opts = options[method]
                 if opts:  # plain jobs keep their old settings (and stay valid)
                     want["train"] = opts
+                if switches:
+                    want["variant"] = switches
+                teacher = None
+                if opts.get("adapt") == "co-pooled":
+                    want["teacher"] = f"baseline__s{seed}"
+                    with np.load(saved[("baseline", seed)][len(fold_scores)][0] / "predictions.npz") as z:
+                        if not np.array_equal(z["index"], te) or list(z["classes"]) != sorted(known):
+                            raise ValueError("co-pooled: the baseline's saved predictions are not of this split")
+                        teacher = z["prob"]
                 if rfile.exists():
                     old = json.loads(rfile.read_text())
                     if old.get("settings") == want:  # otherwise made with other settings: redo
@@ -336,11 +376,11 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                         continue
                 jd.mkdir(parents=True, exist_ok=True)
                 t0 = time.perf_counter()
-                res = fit(fs, tr, method=method, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
+                res = fit(fs, tr, method=base, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
                           progress=progress, num_threads=num_threads, device="cpu", labels=sorted(known),
                           enhancer_config=enhancer_config(preset, enhancer_iterations),
-                          train_config=train_config(method, preset, epochs, seed, opts) if opts else None,
-                          sessions=sessions(ds.meta))
+                          train_config=train_config(base, preset, epochs, seed, {**opts, **switches}) if opts else None,
+                          sessions=sessions(ds.meta), teacher=teacher, **({} if opts else switches))
                 p = res.predictions
                 np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
                          pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
@@ -358,13 +398,61 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
         results["methods"][method] = _aggregate(runs)
         results["methods"][method]["spec"] = spec.to_dict()
+        results["methods"][method]["variant"] = {"method": base, **switches}
+    results["fusion"] = {}
+    for a, b in fusion_pairs(methods):
+        runs = []
+        for seed in seeds:
+            fold_scores = [score(ds.meta, fuse([jd, jb]), tr, f_train, f_test)
+                           for (jd, tr, f_train, f_test), (jb, *_) in zip(saved[(a, seed)], saved[(b, seed)])]
+            runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
+        results["fusion"][f"{a}+{b}"] = _aggregate(runs)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
-        section = ("cross_distance_lodo" if leave_one_distance_out else (
-            "cross_distance_holdout" if holdout_users else "cross_distance")) + ("" if adapt == "none" else f"_{adapt}")
+        section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training)
         write_docs(docs, section, results, [], out)
     return results
+
+
+def fusion_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
+    """(aligned method, ``baseline``) pairs a run fuses: every method of the run whose features are
+    aligned, with the raw pipeline when the run has it."""
+    if "baseline" not in methods:
+        return []
+    return [(m, "baseline") for m in methods if is_aligned(m)]
+
+
+def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
+    """Late fusion of the saved predictions of models tested on the same rows: the answer is the
+    class with the largest product of the models' probabilities (sum of log-probabilities). A row
+    unusable for one model (zero probabilities) is left to the others; a row unusable for all keeps
+    the first model's answer."""
+    zs = []
+    for jd in job_dirs:
+        with np.load(Path(jd) / "predictions.npz") as z:
+            zs.append({k: z[k] for k in ("index", "true", "pred", "prob", "usable", "classes")})
+    ref = zs[0]
+    for z in zs[1:]:
+        if not (np.array_equal(z["index"], ref["index"]) and np.array_equal(z["classes"], ref["classes"])):
+            raise ValueError(f"fuse: {list(job_dirs)} were not tested on the same rows and classes")
+    logp = sum(np.log(np.clip(z["prob"], 1e-6, None)) * z["usable"][:, None] for z in zs)
+    any_usable = np.any([z["usable"] for z in zs], axis=0)
+    pred = np.where(any_usable, ref["classes"][np.argmax(logp, axis=1)], ref["pred"])
+    return {"index": ref["index"], "true": ref["true"], "pred": pred}
+
+
+def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
+                 adapt: str, training: str = "plain") -> str:
+    """The docs/results.md section a run writes: one per split, adaptation, training and (for runs
+    of the ablation rows) ``_ablation``, so runs never overwrite each other's tables."""
+    from .protocol import ABLATION_ROWS
+
+    name = "cross_distance_lodo" if leave_one_distance_out else (
+        "cross_distance_holdout" if holdout_users else "cross_distance")
+    ablation = {v for _, v in ABLATION_ROWS} - {"ours", "baseline"}
+    return (name + ("" if adapt == "none" else f"_{adapt}") + ("" if training == "plain" else f"_{training}")
+            + ("_ablation" if ablation & set(methods) else ""))
 
 
 def _merge_folds(folds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -428,14 +516,24 @@ def markdown(res: dict[str, Any]) -> str:
                  "session's answers is pooled, one copy of the model is fine-tuned on the pool together with "
                  "labelled training rows, in two rounds (each labels with the previous copy), and each session is "
                  "answered by that copy after AdaBN on the session."
-                 if res["adapt"] == "self-pooled" else ""), ""]
+                 if res["adapt"] in ("self-pooled", "co-pooled") else "")
+              + (" Co-training (`adapt=\"co-pooled\"`): for the aligned methods, the pseudo-labels come from the "
+                 "product of the model's probabilities and the baseline's saved answers of the same seed (the raw "
+                 "view as the teacher); the fine-tuned copy still answers alone. The baseline self-trains on its "
+                 "own answers." if res["adapt"] == "co-pooled" else ""), ""]
     if res.get("skipped_files"):
         L += [f"Reader: {w}" for w in res["skipped_files"]] + [""]
-    dists = sorted({k for m in res["methods"].values() for k in m["per_distance"]}, key=float)
+    fused = {f"{k} (late fusion)": v for k, v in res.get("fusion", {}).items()}
+    rows = {**res["methods"], **fused}
+    if fused:
+        L += ["Late fusion (`waveman.evaluate.crossdistance.fuse`): for each seed, the saved class probabilities of an "
+              "aligned method and of the baseline (raw) are multiplied and the most probable class is the answer. Two "
+              "separately trained views, not one model: the runtime serves one model.", ""]
+    dists = sorted({k for m in rows.values() for k in m["per_distance"]}, key=float)
     L += ["Accuracy (%), mean ± std over seeds:", "",
           "| method | participants | " + " | ".join(f"{d} m" for d in dists) + " | test-mean | n |",
           "|---|---|" + "---|" * (len(dists) + 2)]
-    for name, m in res["methods"].items():
+    for name, m in rows.items():
         for g, label in (("", "all"), ("seen_participants", "seen in training"),
                          ("held_out_participants", "never trained on")):
             blk = m if not g else m[g]
@@ -446,23 +544,25 @@ def markdown(res: dict[str, Any]) -> str:
                 _pct(blk["per_distance"].get(d), blk.get("per_distance_std", {}).get(d)) for d in dists)
                 + f" | {_pct(blk['test_mean'], blk.get('test_std'))} | {blk['num']} |")
     L.append("")
-    parts = sorted({p for m in res["methods"].values() for p in m.get("per_participant", {})})
+    parts = sorted({p for m in rows.values() for p in m.get("per_participant", {})})
     if parts:
         L += ["Per participant at the test distances (%, mean over seeds):", "",
               "| method | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts)]
         L += [f"| {n} | " + " | ".join(_pct(m.get("per_participant", {}).get(p)) for p in parts) + " |"
-              for n, m in res["methods"].items()]
+              for n, m in rows.items()]
         L.append("")
-    conf = [(n, m["confusions"]) for n, m in res["methods"].items() if m.get("confusions")]
+    conf = [(n, m["confusions"]) for n, m in rows.items() if m.get("confusions")]
     if conf:
         L += ["Most frequent confusions at the test distances, participants never trained on (true > answer: "
               "instances, mean over seeds):", ""]
         L += [f"- {n}: " + ", ".join(f"{k.replace('>', ' > ')} {v:.0f}" for k, v in c.items()) for n, c in conf]
         L.append("")
-    if "ours" in res["methods"] and res["methods"]["ours"]["held_out_participants"].get("num"):
-        h = res["methods"]["ours"]["held_out_participants"]
-        L += [f"Target (issue 6): the aligned pipeline >= 90 % at the test distances for participants it never "
-              f"trained on; measured {_pct(h['test_mean'], h.get('test_std'))} %.", ""]
+    aligned = [(n, m["held_out_participants"]) for n, m in res["methods"].items()
+               if is_aligned(n) and m["held_out_participants"].get("num")]
+    if aligned:
+        L += ["Target (issue 6): the aligned pipeline >= 90 % at the test distances for participants it never "
+              "trained on; measured " + ", ".join(f"{n} {_pct(h['test_mean'], h.get('test_std'))} %" for n, h in aligned)
+              + ".", ""]
     near = [(n, m["near_heldout"], m["near_held_out_participants"]) for n, m in res["methods"].items()]
     if any(a.get("num") for _, a, _ in near):
         L += ["Same-distance reference (held-out repetitions at the training distances):", ""]

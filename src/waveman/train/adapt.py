@@ -26,6 +26,12 @@ decision boundaries to the session. None uses a label of the session it adapts t
    session instead and fine-tunes one copy on them, in two rounds; each session is then answered
    by that copy after AdaBN on the session. That needs the whole test set before any answer: the
    setting of unsupervised domain adaptation, not of a robot meeting one new person.
+4. **Co-training** (``adapt="co-pooled"``; Blum and Mitchell, "Combining labeled and unlabeled
+   data with co-training", COLT 1998): pooled self-training whose pseudo-labels come from the
+   product of the model's AdaBN probabilities and a second model's probabilities for the same
+   rows (the *teacher*: another view of the same recordings, e.g. the raw pipeline beside the
+   aligned one). Where the two views err differently the product labels better than either, and
+   the fine-tuned copy, which still answers alone, learns from those labels.
 
 Assumption: the rows of a session cover the gestures about evenly (in mHomeGes every person
 recorded every gesture at every distance). On a session of one gesture, centring would remove
@@ -44,7 +50,7 @@ import numpy as np
 import torch
 from torch import nn
 
-ADAPT_MODES = ("none", "session", "self", "self-pooled")
+ADAPT_MODES = ("none", "session", "self", "self-pooled", "co-pooled")
 
 #: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels
 #: kept (the most confident), the fine-tuning epochs, the number of labelled training rows mixed
@@ -143,15 +149,23 @@ def session_seed(seed: int, session: str) -> int:
 
 
 def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TRAIN_KEEP,
-                          device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+                          device: str = "cpu", prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(rows, labels) of one session ``x``: ``model``'s AdaBN answers, made class-balanced, the
-    ``keep`` share of each class kept; empty for a session with fewer rows than two per class."""
+    ``keep`` share of each class kept; empty for a session with fewer rows than two per class.
+    ``prior`` (rows of ``x``, classes): a teacher's probabilities, multiplied in before balancing
+    (co-training)."""
     none = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if len(x) < 2:
         return none
     with torch.no_grad():
         m = adapt_batchnorm(model, x, device=device)
         prob = torch.softmax(m(torch.from_numpy(np.ascontiguousarray(x, np.float32)).to(device)), 1).cpu().numpy()
+    if prior is not None:
+        prior = np.asarray(prior, np.float64)
+        if prior.shape != prob.shape:
+            raise ValueError(f"session_pseudo_labels: prior has shape {prior.shape}, the answers {prob.shape}")
+        prob = prob * np.clip(prior, 1e-6, None)
+        prob /= prob.sum(1, keepdims=True)
     return none if len(x) < 2 * prob.shape[1] else confident_pseudo_labels(balanced_assignment(prob), keep)
 
 
@@ -198,7 +212,7 @@ def self_train(model: nn.Module, x: np.ndarray, anchor_x: np.ndarray, anchor_y: 
 def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x: np.ndarray, anchor_y: np.ndarray,
                       *, lr: float, rounds: int = SELF_TRAIN_ROUNDS, batch_size: int = 64, label_smoothing: float = 0.0,
                       epochs: int = SELF_TRAIN_EPOCHS, keep: float = SELF_TRAIN_KEEP, seed: int = 0,
-                      device: str = "cpu") -> nn.Module:
+                      device: str = "cpu", priors: Sequence[np.ndarray] | None = None) -> nn.Module:
     """One copy of ``model`` fitted to every test session at once (``adapt="self-pooled"``).
 
     Each round takes every session's balanced, confident pseudo-labels (from that session's AdaBN
@@ -206,12 +220,16 @@ def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x
     plus the anchors; the next round labels with that copy. The caller adapts the result to each
     session with AdaBN before it answers. Pooling gives the fine-tuning every session's rows, not
     a few dozen: the copy learns what the new participants share, not one session's quirks.
+    ``priors`` (one per session, ``adapt="co-pooled"``): a teacher's probabilities of the session's
+    rows, multiplied into every round's answers before the pseudo-labels are drawn.
     """
+    if priors is not None and len(priors) != len(sessions):
+        raise ValueError(f"self_train_pooled: {len(priors)} priors for {len(sessions)} sessions")
     cur = model
     for r in range(rounds):
         xs, ys = [anchor_x], [np.asarray(anchor_y, np.int64)]
-        for x in sessions:
-            rows, lab = session_pseudo_labels(cur, x, keep, device)
+        for k, x in enumerate(sessions):
+            rows, lab = session_pseudo_labels(cur, x, keep, device, None if priors is None else priors[k])
             xs.append(x[rows])
             ys.append(lab.astype(np.int64))
         cur = fine_tune(model, np.concatenate(xs), np.concatenate(ys), lr=lr, batch_size=batch_size,

@@ -256,7 +256,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         align_method: str | None = None, labels: Sequence[str] | None = None, device: str | None = "auto",
         out_dir: str | Path | None = None, progress: bool = True, num_threads: int | None = 2,
         train_config: TrainConfig | None = None, enhancer_config: EnhancerConfig | None = None,
-        unlabelled_idx=None, cache_dir: str | Path | None = None, sessions=None) -> TrainResult:
+        unlabelled_idx=None, cache_dir: str | Path | None = None, sessions=None, teacher=None) -> TrainResult:
     """Train one model and, if ``test_idx`` is given, evaluate it on those rows.
 
     ``data``: a :class:`FeatureSet` (preferred: featurise once, train many), a Dataset or a path
@@ -264,6 +264,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     ``train_idx`` defaults to every row. With ``out_dir``: config.json, a checkpoint per epoch
     (an interrupted run resumes from it), enhancer.pt, metrics.json, predictions.npz, model.wvm.
     ``sessions`` (one id per row; needed with ``adapt="session"`` or ``"self"``): see :mod:`waveman.train.adapt`.
+    ``teacher`` (``adapt="co-pooled"``): another model's probabilities for the rows ``test_idx``, see :func:`evaluate`.
     Raises ValueError before any training for an empty split, a single class, a class without
     training samples, features whose shape does not match the method's input, or missing sessions.
     """
@@ -399,7 +400,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
                          enhancer_config=ecfg if cfg.enhance else None, history=history, metrics=metrics,
                          predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out)
     if te is not None:
-        ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess)
+        ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess, teacher=teacher)
         metrics.update({k: v for k, v in ev.items() if k != "predictions"})
         result.predictions = ev["predictions"]
     if out is not None:
@@ -433,7 +434,7 @@ def decide(prob: np.ndarray, usable: np.ndarray, classes: Sequence[str], thresho
 
 
 def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, device: str | None = "auto",
-             group_by: Sequence[str] = ("position",), sessions=None) -> dict[str, Any]:
+             group_by: Sequence[str] = ("position",), sessions=None, teacher: np.ndarray | None = None) -> dict[str, Any]:
     """Accuracy of ``result`` on rows ``idx`` of ``data`` (a FeatureSet featurised with
     ``result.spec``): ``accuracy``, ``per_<column>`` accuracy dicts, ``reject_rate`` (fraction of
     reject samples answered ``"none"``), ``gesture_accuracy`` and ``predictions`` arrays.
@@ -445,6 +446,9 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
     ``adapt="self"`` classifies each session with a copy self-trained on it (:func:`~waveman.train.adapt.self_train`),
     ``adapt="self-pooled"`` with one copy self-trained on all of them (:func:`~waveman.train.adapt.self_train_pooled`);
     both use :data:`~waveman.train.adapt.SELF_TRAIN_ANCHORS` centred training rows as the labelled anchors.
+    ``adapt="co-pooled"`` is ``"self-pooled"`` with pseudo-labels from the product of the model's answers
+    and ``teacher`` (required): another model's probabilities for the rows ``idx``, columns in the order of
+    ``result.classes``; a row the teacher could not use (all zeros) is labelled by the model alone.
     """
     fs = data if isinstance(data, FeatureSet) else extract_features(data, result.spec)
     dev = resolve_device(device)
@@ -458,21 +462,29 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
         xs[usable] = apply_enhancer(result.enhancer, xs[usable], device=dev)
     prob = np.zeros((len(idx), len(result.classes)), np.float32)
     cfg = result.config
+    if (cfg.adapt == "co-pooled") != (teacher is not None):
+        raise ValueError("evaluate: a teacher's probabilities go with adapt='co-pooled', and it needs them")
+    if teacher is not None:
+        teacher = np.asarray(teacher, np.float64)
+        if teacher.shape != prob.shape:
+            raise ValueError(f"evaluate: teacher has shape {teacher.shape}, expected {prob.shape} (rows, classes)")
+        teacher = np.where(teacher.sum(1, keepdims=True) > 0, teacher, 1.0)
     if cfg.adapt != "none":
         sess_all = session_ids(sessions, len(fs))
         sess = sess_all[idx]
         xs = centre_sessions(xs, sess, usable)
         names = np.unique(sess[usable])
-        if cfg.adapt in ("self", "self-pooled"):
+        if cfg.adapt in ("self", "self-pooled", "co-pooled"):
             ax, ay = _anchors(result, fs, x, sess_all, dev)
             tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
                         label_smoothing=cfg.label_smoothing, device=dev)
-        if cfg.adapt == "self-pooled":
+        if cfg.adapt in ("self-pooled", "co-pooled"):
             pooled = self_train_pooled(result.model, [xs[usable & (sess == s)] for s in names], ax, ay,
-                                       seed=cfg.seed, **tune)
+                                       seed=cfg.seed, **tune,
+                                       priors=None if teacher is None else [teacher[usable & (sess == s)] for s in names])
         for s in names:
             rows = usable & (sess == s)
-            if cfg.adapt == "self-pooled":
+            if cfg.adapt in ("self-pooled", "co-pooled"):
                 m = adapt_batchnorm(pooled, xs[rows], device=dev)
             elif cfg.adapt == "self":
                 m = self_train(result.model, xs[rows], ax, ay, seed=session_seed(cfg.seed, s), **tune)
