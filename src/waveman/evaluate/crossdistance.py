@@ -359,13 +359,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                     want["train"] = opts
                 if switches:
                     want["variant"] = switches
-                teacher = None
-                if opts.get("adapt") == "co-pooled":
+                co = opts.get("adapt") == "co-pooled"
+                if co:
                     want["teacher"] = f"baseline__s{seed}"
-                    with np.load(saved[("baseline", seed)][len(fold_scores)][0] / "predictions.npz") as z:
-                        if not np.array_equal(z["index"], te) or list(z["classes"]) != sorted(known):
-                            raise ValueError("co-pooled: the baseline's saved predictions are not of this split")
-                        teacher = z["prob"]
                 if rfile.exists():
                     old = json.loads(rfile.read_text())
                     if old.get("settings") == want:  # otherwise made with other settings: redo
@@ -374,6 +370,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                              f_train, f_test))
                         fold_scores.append(old)
                         continue
+                teacher = None
+                if co:  # the baseline's answers of this seed and fold (it runs first)
+                    with np.load(saved[("baseline", seed)][len(fold_scores)][0] / "predictions.npz") as z:
+                        if not np.array_equal(z["index"], te) or list(z["classes"]) != sorted(known):
+                            raise ValueError("co-pooled: the baseline's saved predictions are not of this split")
+                        teacher = z["prob"]
                 jd.mkdir(parents=True, exist_ok=True)
                 t0 = time.perf_counter()
                 res = fit(fs, tr, method=base, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
