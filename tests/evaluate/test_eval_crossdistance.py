@@ -17,7 +17,8 @@ from waveman.train.augment import AugmentConfig
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "mhomeges"
 PUSH = FIX / "longGes_1.2m" / "806" / "point_806_1.2m_push.csv.gz"
 DOWN = FIX / "longGes_3m" / "810" / "point_810_3m_down.csv.gz"
-FAST = dict(preset="quick", epochs=1, enhancer_iterations=3, progress=False)
+# The fixture files are cut after three repetitions, so their last segment is a real one: keep it.
+FAST = dict(preset="quick", epochs=1, enhancer_iterations=3, progress=False, keep_trailing=True)
 
 
 def _folder(root: Path, layout):
@@ -79,7 +80,7 @@ def test_results_schema_groups_and_saved_predictions(folder, tmp_path):
     md = (out / "report.md").read_text()
     assert "never trained on (U810)" in md and "3 m" in md and "Per participant" in md
     assert "ours+baseline (late fusion)" in md
-    assert "<!-- section:cross_distance_holdout -->" in docs.read_text()
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing -->" in docs.read_text()
     # a rerun reads the saved jobs back
     stamp = (out / "jobs" / "ours__s0__fixed" / "result.json").stat().st_mtime_ns
     cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], **FAST)
@@ -112,6 +113,19 @@ def test_bad_input_is_named_before_training(folder, tmp_path):
     with pytest.raises(ValueError, match="same folder"):
         cross_distance(folder, other, tmp_path / "o", test_distances=[3.0], leave_one_distance_out=True, **FAST)
     assert not (tmp_path / "o" / "jobs").exists()
+
+
+def test_dataset_drops_the_last_segment_of_every_file_unless_kept(small_folder, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        dropped = open_dataset(cd.build_dataset(small_folder, small_folder, [1.2], [3.0], tmp_path, progress=False))
+        kept = open_dataset(cd.build_dataset(small_folder, small_folder, [1.2], [3.0], tmp_path, progress=False,
+                                             keep_trailing=True))
+    assert dropped.path != kept.path  # one file each: a kept-trailing dataset is never reused for a dropped one
+    files = {(str(u), str(g), float(d)) for u, g, d in zip(kept.meta["participant"], kept.meta["gesture"], kept.meta["distance_m"])}
+    assert len(files) == 6 and len(kept) - len(dropped) == len(files)
+    rep = np.asarray(kept.meta["repetition"])
+    assert sorted(rep) == sorted(list(np.asarray(dropped.meta["repetition"])) + [int(rep.max())] * len(files))
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +226,7 @@ def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, 
             == {"adapt": "session"}
     assert res["adapt"] == "session"
     assert "Session adaptation" in (out / "report.md").read_text()
-    assert "<!-- section:cross_distance_holdout_session -->" in docs.read_text()  # beside the plain run's section
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()  # beside the plain run's section
 
 
 # -- Table III ablation rows on real recordings ---------------------------------------------------
@@ -249,11 +263,18 @@ def test_ablation_variants_train_with_their_switches_and_their_base_spec(small_f
     assert a_sess.adapt == "session" and a_plain.adapt == "none"
     assert a_spec.key() == cd.mhomeges_spec("ours").key() and b_spec.key() == cd.mhomeges_spec("baseline").key()
     text = docs.read_text()
-    assert "<!-- section:cross_distance_holdout_ablation -->" in text
-    assert "<!-- section:cross_distance_holdout_session_ablation -->" in text
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_ablation_keep-trailing -->" in text
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_ablation_keep-trailing -->" in text
     assert cd.docs_section(["baseline", "ours"], ["810"], False, "session") == "cross_distance_holdout_session"
     assert cd.docs_section(["ours", "alignment"], [], False, "self-pooled", "augmented") \
         == "cross_distance_self-pooled_augmented_ablation"
+    # other distances than the near/far sets get their own section; the order does not matter
+    assert cd.docs_section(["baseline"], ["813"], False, "co-pooled", "augmented", [2.4, 1.2, 1.8]) \
+        == "cross_distance_holdout_train1.2-2.4m_co-pooled_augmented"
+    assert cd.docs_section(["baseline"], [], False, "none", "plain", [1.65, 1.5, 1.35, 1.2], [3.0]) == "cross_distance_test3m"
+    assert cd.docs_section(["baseline"], [], True, "none", "plain", [1.2, 1.5], [3.0]) == "cross_distance_lodo"
+    assert cd.docs_section(["baseline", "alignment"], ["813"], False, "session", "plain", keep_trailing=True) \
+        == "cross_distance_holdout_session_ablation_keep-trailing"
 
 
 def _saved(path: Path, index, prob, usable, pred):

@@ -82,7 +82,9 @@ def test_features_command_reads_mhomeges(tmp_path):
     assert main(["features", "--mhomeges", str(tmp_path / "mhg"), "--distances", "1.2,2.55", "--out", str(out),
                  "--train", "1.2m", "--no-figures"]) == 0
     s = json.loads((out / "features.json").read_text())
-    assert s["samples"] == 2 * 2 * 3 and s["usable_fraction"] == 1.0
+    # 2 distances x 2 gestures x 3 repetitions, less the last segment of each file (the loader takes it
+    # for the volunteer stopping the recording)
+    assert s["samples"] == 2 * 2 * (3 - 1) and s["usable_fraction"] == 1.0
     assert s["dataset"]["distances"] == [1.2, 2.55] and s["reference_position"] == "1.2m"
     assert set(s["correlation_vs_P1"]["raw"]["push"]) == {"2.55m"}
     ue = s["user_estimators"]

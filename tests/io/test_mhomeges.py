@@ -113,12 +113,18 @@ def test_loader_gives_dataset_samples_and_converts_to_hdf5(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         samples = mh.load_samples(FIX, distances=[3.0], progress=False)
-        assert len(samples) == 3
+        every = mh.load_samples(FIX, distances=[3.0], drop_trailing=False, progress=False)
+        # The last segment of a file (the volunteer stopping the recording) is left out; the fixture
+        # files are cut after three repetitions, so here it is a real one.
+        assert len(every) == 3 and len(samples) == 2
+        for a, b in zip(samples, every):
+            assert [f.frame_index for f in a.frames] == [f.frame_index for f in b.frames]
+        assert [s.meta["repetition"] for s in samples] == [0, 1]
         m = samples[0].meta
         assert (m["participant"], m["label"], m["position"], m["distance_m"], m["kind"]) == ("U810", "down", "3m", 3.0, "gesture")
         out = mh.convert(FIX, tmp_path / "m.h5", progress=False)
     ds = open_dataset(out)
-    assert len(ds) == 6 and sorted(set(ds.meta["label"])) == ["down", "push"]
+    assert len(ds) == 4 and sorted(set(ds.meta["label"])) == ["down", "push"]
     assert ds.radar_config["name"] == "iwr1443"
     s = ds[ds.select(position="3m")[0]]
     assert [f.frame_index for f in s.frames] == [f.frame_index for f in samples[0].frames]

@@ -39,13 +39,19 @@ def register(subparsers) -> None:
     cp.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cp.set_defaults(func=_cross_position)
 
+    from .crossdistance import TEST_DISTANCES, TRAIN_DISTANCES
+
     cd = sub.add_parser("cross-distance", help="train at near distances, test at far ones (mHomeGes recordings)")
     cd.add_argument("--train-data", required=True, help="mHomeGes folder holding longGes_<d>m/<user>/...")
     cd.add_argument("--test-data", required=True, help="mHomeGes folder to test on (may equal --train-data)")
-    cd.add_argument("--train-distances", type=_floats, default=[1.2, 1.35, 1.5, 1.65])
-    cd.add_argument("--test-distances", type=_floats, default=[2.55, 2.7, 2.85, 3.0])
+    cd.add_argument("--train-distances", type=_floats, default=list(TRAIN_DISTANCES),
+                    help="metres (default: %(default)s); other distances write their own docs section")
+    cd.add_argument("--test-distances", type=_floats, default=list(TEST_DISTANCES), help="metres (default: %(default)s)")
     cd.add_argument("--holdout-users", type=_names, default=[],
                     help="participants (e.g. 813,816) left out of training altogether")
+    cd.add_argument("--keep-trailing", action="store_true",
+                    help="keep each file's last segment, the volunteer walking to stop the recording (left out "
+                         "by default; waveman.io.mhomeges)")
     cd.add_argument("--leave-one-distance-out", action="store_true",
                     help="for every distance of --test-distances: train on all other distances of the train folder")
     cd.add_argument("--methods", type=_names, default=["baseline", "ours"],
@@ -99,6 +105,6 @@ def _cross_distance(args) -> int:
                    leave_one_distance_out=args.leave_one_distance_out, methods=args.methods,
                    seeds=list(range(args.seeds)), preset=args.preset, epochs=args.epochs, docs=args.docs,
                    command=_command(), enhancer_iterations=args.enhancer_iterations,
-                   training=args.training, adapt=args.adapt)
+                   training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -4,6 +4,8 @@ The recordings of the two folders are read with :mod:`waveman.io.mhomeges` into 
 dataset (``out/data/*.h5``) and featurised with the project's own alignment and spectrograms
 (:mod:`waveman.train.data`); every model is trained with
 :func:`waveman.train.classifier.fit`, and every number is scored from its saved predictions.
+The last segment of every file (the volunteer stopping the recording) is left out unless
+``keep_trailing``.
 
 Splits (fixed, independent of the seed):
 
@@ -26,8 +28,8 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``near_heldout`` and ``near_held_out_participants`` (each with its own ``test_mean``,
 ``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
-run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt`` and
-``train_options``. Accuracies are fractions in [0, 1].
+run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
+``train_options`` and ``keep_trailing``. Accuracies are fractions in [0, 1].
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
                          "keep": [0.4, 1.0]}},
 }
 TRAININGS = ("augmented", "plain")
+#: The issue's near (training) and far (test) distances [m], the defaults of :func:`cross_distance`.
+TRAIN_DISTANCES = (1.2, 1.35, 1.5, 1.65)
+TEST_DISTANCES = (2.55, 2.7, 2.85, 3.0)
 
 
 def variant(name: str) -> tuple[str, dict[str, Any]]:
@@ -150,15 +155,16 @@ def _key(d: float) -> str:
 
 
 def build_dataset(train_root: Path, test_root: Path, train_distances: Sequence[float], test_distances: Sequence[float],
-                  out: Path, progress: bool = True) -> Path:
-    """One dataset of the needed recordings with a ``folder`` column (train / test / both)."""
+                  out: Path, progress: bool = True, keep_trailing: bool = False) -> Path:
+    """One dataset of the needed recordings with a ``folder`` column (train / test / both).
+    ``keep_trailing``: keep each file's last segment (:func:`waveman.io.mhomeges.recording_samples`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import write_dataset
     from ..radar.config import RadarConfig
 
     same = train_root.resolve() == test_root.resolve()
     tag = json.dumps([str(train_root.resolve()), str(test_root.resolve()), sorted(train_distances),
-                      sorted(test_distances)])
+                      sorted(test_distances)] + ([] if keep_trailing else ["drop_trailing"]))
     import hashlib
 
     path = out / "data" / f"mhomeges-{hashlib.sha256(tag.encode()).hexdigest()[:12]}.h5"
@@ -166,13 +172,14 @@ def build_dataset(train_root: Path, test_root: Path, train_distances: Sequence[f
         return path
     parts = []
     if same:
-        samples = mh.load_samples(train_root, distances=sorted(set(train_distances) | set(test_distances)), progress=progress)
+        samples = mh.load_samples(train_root, distances=sorted(set(train_distances) | set(test_distances)),
+                                  drop_trailing=not keep_trailing, progress=progress)
         for s in samples:
             s.meta["folder"] = "both"
         parts += samples
     else:
         for root, dists, name in ((train_root, train_distances, "train"), (test_root, test_distances, "test")):
-            samples = mh.load_samples(root, distances=dists, progress=progress)
+            samples = mh.load_samples(root, distances=dists, drop_trailing=not keep_trailing, progress=progress)
             for s in samples:
                 s.meta["folder"] = name
             parts += samples
@@ -264,18 +271,20 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Path,
-                   train_distances: Sequence[float] = (1.2, 1.35, 1.5, 1.65),
-                   test_distances: Sequence[float] = (2.55, 2.7, 2.85, 3.0), holdout_users: Sequence[str] = (),
+                   train_distances: Sequence[float] = TRAIN_DISTANCES,
+                   test_distances: Sequence[float] = TEST_DISTANCES, holdout_users: Sequence[str] = (),
                    leave_one_distance_out: bool = False, methods: Sequence[str] = ("baseline", "ours"),
                    seeds: Sequence[int] = (0,), preset: str = "full", epochs: int | None = None,
                    docs: str | Path | None = None, command: str = "", progress: bool = True,
                    num_threads: int = 1, enhancer_iterations: int | None = None,
-                   training: str = "plain", adapt: str = "none") -> dict[str, Any]:
+                   training: str = "plain", adapt: str = "none", keep_trailing: bool = False) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
     with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"``, ``"self"``, ``"self-pooled"``
-    or ``"co-pooled"`` tests with the unsupervised per-session adaptation (:func:`train_options`)."""
+    or ``"co-pooled"`` tests with the unsupervised per-session adaptation (:func:`train_options`).
+    ``keep_trailing``: keep each file's last segment, the volunteer stopping the recording (left out by
+    default, :mod:`waveman.io.mhomeges`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -323,7 +332,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     else:
         folds = [(list(train_distances), list(test_distances))]
         need_train = list(train_distances)
-    path = build_dataset(train_root, test_root, need_train, list(test_distances), out, progress=progress)
+    path = build_dataset(train_root, test_root, need_train, list(test_distances), out, progress=progress,
+                         keep_trailing=keep_trailing)
     ds = open_dataset(path)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"methods": {}, "folds": [], "seeds": list(seeds), "preset": preset,
@@ -333,7 +343,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "leave_one_distance_out": bool(leave_one_distance_out),
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
-                               "train_options": options}
+                               "train_options": options, "keep_trailing": bool(keep_trailing)}
     from .report import machine
 
     results["machine"] = machine()
@@ -412,7 +422,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
-        section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training)
+        section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
+                               test_distances, keep_trailing)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -445,16 +456,23 @@ def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
 
 
 def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
-                 adapt: str, training: str = "plain") -> str:
-    """The docs/results.md section a run writes: one per split, adaptation, training and (for runs
-    of the ablation rows) ``_ablation``, so runs never overwrite each other's tables."""
+                 adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
+                 test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False) -> str:
+    """The docs/results.md section a run writes: one per split, adaptation, training, distances other
+    than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
+    the ablation rows ``_ablation`` and for runs that keep the files' last segments
+    ``_keep-trailing``, so runs never overwrite each other's tables."""
     from .protocol import ABLATION_ROWS
 
     name = "cross_distance_lodo" if leave_one_distance_out else (
         "cross_distance_holdout" if holdout_users else "cross_distance")
+    for tag, dists, default in (("train", train_distances, TRAIN_DISTANCES), ("test", test_distances, TEST_DISTANCES)):
+        d = sorted(np.round(np.asarray(dists, float), 3))
+        if d != sorted(default) and not leave_one_distance_out:  # LODO: one section, whatever the distances
+            name += f"_{tag}{_key(d[0])}" + (f"-{_key(d[-1])}m" if len(d) > 1 else "m")
     ablation = {v for _, v in ABLATION_ROWS} - {"ours", "baseline"}
     return (name + ("" if adapt == "none" else f"_{adapt}") + ("" if training == "plain" else f"_{training}")
-            + ("_ablation" if ablation & set(methods) else ""))
+            + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else ""))
 
 
 def _merge_folds(folds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -491,7 +509,9 @@ def markdown(res: dict[str, Any]) -> str:
     L += [f"Data: train `{res['train_data']}` at {res['train_distances']} m, test `{res['test_data']}` at "
           f"{res['test_distances']} m" + (" (leave-one-distance-out: each test distance is left out of training "
                                           "in turn, training on all the others)" if res["leave_one_distance_out"] else "")
-          + f"; held-out participants: {res['holdout_users'] or 'none'}; {ds['samples']} instances "
+          + f"; held-out participants: {res['holdout_users'] or 'none'}; {ds['samples']} instances, "
+          + ("each file's last segment (the volunteer stopping the recording) kept" if res.get("keep_trailing")
+             else "each file's last segment (the volunteer stopping the recording) left out") + " "
           f"(dataset sha256 `{ds['sha256'][:16]}…`); preset `{res['preset']}`, seeds {res['seeds']}.",
           f"Machine: {res['machine']}.", ""]
     L += [f"Splits: training = the train folder's instances at the training distances by participants not held "

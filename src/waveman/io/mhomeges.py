@@ -11,6 +11,13 @@ The published files contain about 0.02 % corrupt rows (UART framing errors of th
 coordinates up to +-32 m, Doppler up to +-11666 m/s, intensity 65535 and other wrapped
 16-bit values); they come in bursts that spoil whole frames, so a frame where many rows are
 impossible is dropped whole and otherwise only the impossible rows go.
+
+**The last segment of every file is not a repetition** (``drop_trailing``). It is the volunteer
+walking up to the radar to stop the recording: about twice as long as the file's other segments,
+with several times their points, nearer the radar than the folder's distance and moving in range
+(the figures and the script that measures them: docs/mhomeges.md, "The last segment of a file").
+So :func:`recording_samples` drops it. A file truncated by hand (the test fixtures) loses a real
+repetition instead.
 """
 
 from __future__ import annotations
@@ -215,8 +222,12 @@ def _matches(value, wanted) -> bool:
     return wanted is None or value in wanted
 
 
-def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5) -> list[Sample]:
+def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5,
+                      drop_trailing: bool = True) -> list[Sample]:
     """The gesture instances of one recording as :class:`~waveman.io.dataset.Sample` objects.
+
+    ``drop_trailing``: leave out the file's last segment, the volunteer walking to stop the
+    recording (module docstring). ``repetition`` counts the segments kept, from 0.
 
     Meta columns follow the simulator's (``waveman.io.dataset``): ``participant`` is ``"U<user>"``,
     ``position`` the distance folder (``"2.55m"``), ``distance_m`` the folder's nominal distance
@@ -224,6 +235,8 @@ def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5)
     nominal too, not measured), ``fidelity = "real"``.
     """
     reps = split_repetitions(read_recording(rec.path), gap_frames=gap_frames, min_frames=min_frames)
+    if drop_trailing:
+        reps = reps[:-1]
     return [Sample(frames=r, meta={
         "participant": f"U{rec.user}", "gesture": rec.gesture, "label": rec.gesture,
         "position": f"{rec.distance_m:g}m", "distance_m": float(rec.distance_m), "azimuth_deg": 0.0,
@@ -233,8 +246,9 @@ def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5)
 
 def load_samples(root: str | Path, distances: Iterable[float] | None = None, users: Iterable[str] | None = None,
                  gestures: Iterable[str] | None = None, gap_frames: int = 10, min_frames: int = 5,
-                 progress: bool = True) -> list[Sample]:
-    """All gesture instances under ``root`` whose distance / user / gesture is wanted (None = all).
+                 drop_trailing: bool = True, progress: bool = True) -> list[Sample]:
+    """All gesture instances under ``root`` whose distance / user / gesture is wanted (None = all);
+    the segmentation arguments are :func:`recording_samples`'.
 
     ``users`` accepts ``"806"`` or ``"U806"``; ``distances`` in metres (matched to 1 mm).
     """
@@ -252,7 +266,7 @@ def load_samples(root: str | Path, distances: Iterable[float] | None = None, use
 
     out: list[Sample] = []
     for rec in tqdm(recs, desc="mHomeGes", unit="file", disable=not progress):
-        out.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames))
+        out.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames, drop_trailing=drop_trailing))
     return out
 
 
