@@ -109,6 +109,16 @@ def test_bad_files_get_clear_errors(tmp_path):
             mh.load_samples(FIX, gestures=["wave"])
 
 
+def test_recordings_of_one_segment_each_are_an_error_that_names_the_last_segment_rule(tmp_path):
+    f = tmp_path / "longGes_1.2m" / "806" / "point_806_1.2m_push.csv.gz"
+    f.parent.mkdir(parents=True)
+    rows = ["Frame #,# Obj,X,Y,Z,Doppler,Intensity"] + [f"{i},1,0.1,1.2,0.0,0.5,20" for i in range(100, 110)]
+    f.write_bytes(gzip.compress(("\n".join(rows) + "\n").encode()))
+    with pytest.raises(mh.MHomeGesError, match="no gesture instance.*last segment.*keep-trailing"):
+        mh.load_samples(tmp_path, progress=False)
+    assert len(mh.load_samples(tmp_path, drop_trailing=False, progress=False)) == 1
+
+
 def test_loader_gives_dataset_samples_and_converts_to_hdf5(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

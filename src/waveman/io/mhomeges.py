@@ -267,6 +267,10 @@ def load_samples(root: str | Path, distances: Iterable[float] | None = None, use
     out: list[Sample] = []
     for rec in tqdm(recs, desc="mHomeGes", unit="file", disable=not progress):
         out.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames, drop_trailing=drop_trailing))
+    if not out:
+        raise MHomeGesError(f"{root}: the {len(recs)} selected recordings hold no gesture instance of >= {min_frames} "
+                            "frames" + (" besides their last segment, which is left out as the volunteer stopping the "
+                                        "recording (drop_trailing=False, --keep-trailing, keeps it)" if drop_trailing else ""))
     return out
 
 
