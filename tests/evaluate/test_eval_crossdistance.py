@@ -226,7 +226,8 @@ def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, 
             == {"adapt": "session"}
     assert res["adapt"] == "session"
     assert "Session adaptation" in (out / "report.md").read_text()
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()  # beside the plain run's section
+    # beside the plain run's section
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()
 
 
 # -- Table III ablation rows on real recordings ---------------------------------------------------

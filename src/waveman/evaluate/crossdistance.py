@@ -509,10 +509,9 @@ def markdown(res: dict[str, Any]) -> str:
     L += [f"Data: train `{res['train_data']}` at {res['train_distances']} m, test `{res['test_data']}` at "
           f"{res['test_distances']} m" + (" (leave-one-distance-out: each test distance is left out of training "
                                           "in turn, training on all the others)" if res["leave_one_distance_out"] else "")
-          + f"; held-out participants: {res['holdout_users'] or 'none'}; {ds['samples']} instances, "
-          + ("each file's last segment (the volunteer stopping the recording) kept" if res.get("keep_trailing")
-             else "each file's last segment (the volunteer stopping the recording) left out") + " "
-          f"(dataset sha256 `{ds['sha256'][:16]}…`); preset `{res['preset']}`, seeds {res['seeds']}.",
+          + f"; held-out participants: {res['holdout_users'] or 'none'}; {ds['samples']} instances, each file's "
+          + "last segment (the volunteer stopping the recording) " + ("kept " if res.get("keep_trailing") else "left out ")
+          + f"(dataset sha256 `{ds['sha256'][:16]}…`); preset `{res['preset']}`, seeds {res['seeds']}.",
           f"Machine: {res['machine']}.", ""]
     L += [f"Splits: training = the train folder's instances at the training distances by participants not held "
           f"out, except every {HELD_OUT_FOLD}th repetition (kept as the same-distance reference); test = the "
