@@ -327,3 +327,53 @@ def test_co_training_takes_the_baselines_saved_answers_as_the_teacher(small_fold
     assert job["settings"]["teacher"] == "baseline__s0"
     assert res["train_options"] == {"ours": {"adapt": "co-pooled"}, "baseline": {"adapt": "self-pooled"}}
     assert "Co-training" in (out / "report.md").read_text()
+
+
+def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, tmp_path, monkeypatch):
+    trained = []
+    real_fit = classifier.fit
+
+    def spy(fs, *a, **kw):
+        trained.append((kw["method"], fs.spec.features.channels, fs.x.shape))
+        return real_fit(fs, *a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    assert cd.mhomeges_spec("ours").features.channels == cd.ALIGNED_CHANNELS == ("DT", "XT", "YT", "ZT")
+    assert cd.mhomeges_spec("baseline").features.channels == ("DT", "XT", "ZT")  # raw methods keep their own
+    from waveman.configio import ConfigError
+    with pytest.raises(ConfigError, match="'QT' is unknown"):
+        cd.cross_distance(small_folder, small_folder, tmp_path / "bad", train_distances=[1.2], test_distances=[3.0],
+                          aligned_channels=["DT", "QT"], **FAST)
+    assert not trained and not (tmp_path / "bad").exists()  # rejected before any reading or training
+    docs = tmp_path / "results.md"
+    for chans in (cd.ALIGNED_CHANNELS, ("DT", "XT", "ZT")):
+        res = cd.cross_distance(small_folder, small_folder, tmp_path / "-".join(chans), train_distances=[1.2],
+                                test_distances=[3.0], holdout_users=["810"], docs=docs, **FAST, aligned_channels=chans)
+        assert res["aligned_channels"] == list(chans)
+        assert res["methods"]["ours"]["spec"]["features"]["channels"] == list(chans)
+    assert [(m, c, s[1]) for m, c, s in trained] == [
+        ("baseline", ("DT", "XT", "ZT"), 3), ("ours", cd.ALIGNED_CHANNELS, 4),
+        ("baseline", ("DT", "XT", "ZT"), 3), ("ours", ("DT", "XT", "ZT"), 3)]
+    text = docs.read_text()
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing -->" in text
+    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing_channels-DT-XT-ZT -->" in text
+    assert "aligned channels DT, XT, YT, ZT" in (tmp_path / "DT-XT-YT-ZT" / "report.md").read_text()
+
+
+def test_the_depth_channel_of_an_aligned_gesture_sits_about_the_reference_distance(small_folder, tmp_path):
+    from waveman.train.data import extract_features
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = open_dataset(cd.build_dataset(small_folder, small_folder, [1.2], [3.0], tmp_path, progress=False,
+                                           keep_trailing=True))
+    spec = cd.mhomeges_spec("ours")
+    fs = extract_features(ds, spec, progress=False)
+    yt = fs.x[fs.usable][:, spec.features.channels.index("YT")]  # (N, bins, time)
+    lo, hi = spec.features.y_m
+    centres = lo + (np.arange(spec.features.bins) + 0.5) * (hi - lo) / spec.features.bins
+    depth = (yt.sum(2) * centres).sum(1) / yt.sum((1, 2))  # each instance's mean depth in the aligned view
+    far = np.asarray(ds.meta["distance_m"])[fs.usable] == 3.0
+    assert far.any() and (~far).any()
+    # recorded 1.2 m and 3 m from the radar, both re-projected to the reference distance (1.5 m)
+    assert np.all(np.abs(depth - spec.align.reference_distance_m) < 0.15)

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from waveman.labels import NONE
 from waveman.train.classifier import TrainConfig, fit
@@ -46,6 +47,19 @@ def test_mismatched_channel_counts_fail_before_training(features, split):
         fit(bad, split[0], method="ours", epochs=1, progress=False)
     with pytest.raises(ValueError, match="reads 'range_angle' input"):
         fit(features, split[0], method="di-gesture", epochs=1, progress=False)
+
+
+
+def test_features_with_more_channels_than_the_method_train_a_model_for_them(features, split):
+    from dataclasses import replace
+
+    # the method's channels plus one: the model is built for the features' channels
+    spec = replace(features.spec, features=replace(features.spec.features, channels=("DT", "XT", "YT", "ZT")))
+    x = np.concatenate([features.x, features.x[:, 1:2]], axis=1)
+    more = FeatureSet(x, features.labels, features.usable, features.density, features.user, spec, features.meta)
+    res = fit(more, split[0], test_idx=split[1], method="ours", epochs=1, enhance=False, progress=False, num_threads=1)
+    assert res.spec.features.channels == ("DT", "XT", "YT", "ZT")
+    assert res.model(torch.from_numpy(x[:2])).shape == (2, len(res.classes))
 
 
 def test_deterministic_and_resumable(features, split, tmp_path, monkeypatch):

@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     cp.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cp.set_defaults(func=_cross_position)
 
-    from .crossdistance import TEST_DISTANCES, TRAIN_DISTANCES
+    from .crossdistance import ALIGNED_CHANNELS, TEST_DISTANCES, TRAIN_DISTANCES
 
     cd = sub.add_parser("cross-distance", help="train at near distances, test at far ones (mHomeGes recordings)")
     cd.add_argument("--train-data", required=True, help="mHomeGes folder holding longGes_<d>m/<user>/...")
@@ -52,6 +52,9 @@ def register(subparsers) -> None:
     cd.add_argument("--keep-trailing", action="store_true",
                     help="keep each file's last segment, the volunteer walking to stop the recording (left out "
                          "by default; waveman.io.mhomeges)")
+    cd.add_argument("--aligned-channels", type=_names, default=list(ALIGNED_CHANNELS),
+                    help="spectrogram channels of the aligned methods (default: %(default)s; DT,XT,ZT are the "
+                         "simulated-data ones); others write their own docs section")
     cd.add_argument("--leave-one-distance-out", action="store_true",
                     help="for every distance of --test-distances: train on all other distances of the train folder")
     cd.add_argument("--methods", type=_names, default=["baseline", "ours"],
@@ -105,6 +108,7 @@ def _cross_distance(args) -> int:
                    leave_one_distance_out=args.leave_one_distance_out, methods=args.methods,
                    seeds=list(range(args.seeds)), preset=args.preset, epochs=args.epochs, docs=args.docs,
                    command=_command(), enhancer_iterations=args.enhancer_iterations,
-                   training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing)
+                   training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing,
+                   aligned_channels=args.aligned_channels)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -29,7 +29,7 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
-``train_options`` and ``keep_trailing``. Accuracies are fractions in [0, 1].
+``train_options``, ``keep_trailing`` and ``aligned_channels``. Accuracies are fractions in [0, 1].
 """
 
 from __future__ import annotations
@@ -66,6 +66,12 @@ TRAININGS = ("augmented", "plain")
 #: The issue's near (training) and far (test) distances [m], the defaults of :func:`cross_distance`.
 TRAIN_DISTANCES = (1.2, 1.35, 1.5, 1.65)
 TEST_DISTANCES = (2.55, 2.7, 2.85, 3.0)
+#: The aligned methods' spectrogram channels on these recordings (``aligned_channels``): the
+#: simulated-data channels (Doppler, x, z against time) and the depth track YT of the aligned cloud.
+#: Doppler gives the radial speed of the hand, not where along the view axis it is. Depth is
+#: measured in range bins of the same size at every distance, while the angular resolution that
+#: gives x and z widens in metres with range (docs/mhomeges.md, "The depth channel").
+ALIGNED_CHANNELS = ("DT", "XT", "YT", "ZT")
 
 
 def variant(name: str) -> tuple[str, dict[str, Any]]:
@@ -80,7 +86,9 @@ def variant(name: str) -> tuple[str, dict[str, Any]]:
 
 def is_aligned(method: str) -> bool:
     """Whether a protocol variant's features are aligned (the ``ours`` family) rather than raw."""
-    return mhomeges_spec(variant(method)[0]).align_method != "none"
+    from ..train.data import method_spec
+
+    return method_spec(variant(method)[0]).align_method != "none"
 
 
 def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
@@ -124,10 +132,12 @@ def train_config(method: str, preset: str, epochs: int | None, seed: int, option
     return TrainConfig.for_method(method, **{**base, **options})
 
 
-def mhomeges_spec(method: str):
-    """The FeatureSpec of ``method`` adapted to the IWR1443 recordings (the channels and shapes of
-    the simulated-data spec, so the same models apply).
+def mhomeges_spec(method: str, aligned_channels: Sequence[str] = ALIGNED_CHANNELS):
+    """The FeatureSpec of ``method`` adapted to the IWR1443 recordings (the shapes of the
+    simulated-data spec, so the same models apply).
 
+    - Aligned methods: the spectrogram channels ``aligned_channels`` (:data:`ALIGNED_CHANNELS`);
+      raw methods keep their own.
     - Doppler window +-5.7 m/s: the demo quantises Doppler in 0.356 m/s steps up to about +-5 m/s,
       so 32 bins of 0.356 m/s hold one quantisation level each (+-2.5 m/s would cut arm swings
       and leave every other bin empty).
@@ -142,7 +152,7 @@ def mhomeges_spec(method: str):
     al = replace(base.align, dbscan_eps_m=0.3, dbscan_min_samples=4, reference_distance_m=1.5)
     f = base.features
     if base.align_method != "none":
-        f = replace(f, velocity_mps=(-5.7, 5.7), x_m=(-0.8, 0.8), z_m=(-0.8, 0.8),
+        f = replace(f, channels=tuple(aligned_channels), velocity_mps=(-5.7, 5.7), x_m=(-0.8, 0.8), z_m=(-0.8, 0.8),
                     range_m=(al.reference_distance_m - 0.8, al.reference_distance_m + 0.8),
                     y_m=(al.reference_distance_m - 0.8, al.reference_distance_m + 0.8))
     else:
@@ -277,14 +287,16 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    seeds: Sequence[int] = (0,), preset: str = "full", epochs: int | None = None,
                    docs: str | Path | None = None, command: str = "", progress: bool = True,
                    num_threads: int = 1, enhancer_iterations: int | None = None,
-                   training: str = "plain", adapt: str = "none", keep_trailing: bool = False) -> dict[str, Any]:
+                   training: str = "plain", adapt: str = "none", keep_trailing: bool = False,
+                   aligned_channels: Sequence[str] = ALIGNED_CHANNELS) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
     with its :data:`MHOMEGES_TRAIN` options on top. ``adapt``: ``"session"``, ``"self"``, ``"self-pooled"``
     or ``"co-pooled"`` tests with the unsupervised per-session adaptation (:func:`train_options`).
     ``keep_trailing``: keep each file's last segment, the volunteer stopping the recording (left out by
-    default, :mod:`waveman.io.mhomeges`)."""
+    default, :mod:`waveman.io.mhomeges`). ``aligned_channels``: the aligned methods' spectrogram
+    channels (:func:`mhomeges_spec`)."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.classifier import fit
@@ -294,6 +306,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if preset not in TRAIN_PRESET:
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
     options = {m: train_options(m, training, adapt) for m in methods}  # a bad method/``training``/``adapt`` fails here
+    aligned_channels = tuple(aligned_channels)
+    mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
     if adapt == "co-pooled":
         if "baseline" not in methods or not fusion_pairs(methods):
             raise ValueError("adapt='co-pooled' co-trains the aligned methods with the raw pipeline: --methods needs "
@@ -343,7 +357,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "leave_one_distance_out": bool(leave_one_distance_out),
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
-                               "train_options": options, "keep_trailing": bool(keep_trailing)}
+                               "train_options": options, "keep_trailing": bool(keep_trailing),
+                               "aligned_channels": list(aligned_channels)}
     from .report import machine
 
     results["machine"] = machine()
@@ -351,7 +366,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     saved: dict[tuple[str, int], list[tuple[Path, np.ndarray, list, list]]] = {}
     for method in methods:
         base, switches = variant(method)
-        spec = mhomeges_spec(base)
+        spec = mhomeges_spec(base, aligned_channels)
         fs = extract_features(ds, spec, cache_dir=out / "features", progress=progress)
         runs = []
         for seed in seeds:
@@ -423,7 +438,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
-                               test_distances, keep_trailing)
+                               test_distances, keep_trailing, aligned_channels)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -457,11 +472,13 @@ def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
 
 def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
                  adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
-                 test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False) -> str:
+                 test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
+                 aligned_channels: Sequence[str] = ALIGNED_CHANNELS) -> str:
     """The docs/results.md section a run writes: one per split, adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
-    the ablation rows ``_ablation`` and for runs that keep the files' last segments
-    ``_keep-trailing``, so runs never overwrite each other's tables."""
+    the ablation rows ``_ablation``, for runs that keep the files' last segments ``_keep-trailing``
+    and for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``), so runs
+    never overwrite each other's tables."""
     from .protocol import ABLATION_ROWS
 
     name = "cross_distance_lodo" if leave_one_distance_out else (
@@ -472,7 +489,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
             name += f"_{tag}{_key(d[0])}" + (f"-{_key(d[-1])}m" if len(d) > 1 else "m")
     ablation = {v for _, v in ABLATION_ROWS} - {"ours", "baseline"}
     return (name + ("" if adapt == "none" else f"_{adapt}") + ("" if training == "plain" else f"_{training}")
-            + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else ""))
+            + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else "")
+            + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels)))
 
 
 def _merge_folds(folds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -517,7 +535,8 @@ def markdown(res: dict[str, Any]) -> str:
           f"out, except every {HELD_OUT_FOLD}th repetition (kept as the same-distance reference); test = the "
           "test folder's instances at the test distances, grouped by whether the participant was trained on. "
           "Features: the project's alignment and spectrograms (`waveman.train.data`) with the IWR1443 windows of "
-          "`waveman.evaluate.crossdistance.mhomeges_spec`; training: `waveman.train.classifier.fit`; every number "
+          f"`waveman.evaluate.crossdistance.mhomeges_spec`, aligned channels "
+          f"{', '.join(res.get('aligned_channels', ('DT', 'XT', 'ZT')))}; training: `waveman.train.classifier.fit`; every number "
           "is scored from the saved predictions (`jobs/*/predictions.npz`).", ""]
     opts = {m: o for m, o in res.get("train_options", {}).items() if o}
     if opts:

@@ -106,7 +106,8 @@ def write_docs(path: str | Path, section: str, res: dict, figs: Sequence[str], o
 
         adapt = {"none": "", "session": " (session adaptation)",
                  "self": " (session adaptation and self-training)",
-                 "self-pooled": " (session adaptation and pooled self-training)"}.get(res.get("adapt", "none"), "")
+                 "self-pooled": " (session adaptation and pooled self-training)",
+                 "co-pooled": " (session adaptation and co-training with the raw pipeline)"}.get(res.get("adapt", "none"), "")
         title = "Cross-distance evaluation on real mHomeGes recordings" + adapt
         body = cd_markdown(res)
     start, end = f"<!-- section:{section} -->", f"<!-- /section:{section} -->"

@@ -238,10 +238,12 @@ def _check_features(fs: FeatureSet, spec, model_name: str) -> None:
                          f"{fs.spec.shape} (mismatched channel count?)")
     if fs.spec.kind != spec.kind:
         raise ValueError(f"model {model_name!r} reads {spec.kind!r} input, the features are {fs.spec.kind!r}")
-    if fs.spec.kind == "spectrum" and len(fs.spec.features.channels) != len(spec.features.channels):
+    # the method's channels must all be there; more are extra input (the model is built for fs.spec)
+    missing = [c for c in spec.features.channels if c not in fs.spec.features.channels] if fs.spec.kind == "spectrum" else []
+    if missing:
         raise ValueError(f"model {model_name!r} expects {len(spec.features.channels)} channels "
                          f"{list(spec.features.channels)}, the features have {fs.x.shape[1]} "
-                         f"{list(fs.spec.features.channels)}")
+                         f"{list(fs.spec.features.channels)} (missing {missing})")
 
 
 def _index(idx, n: int, name: str) -> np.ndarray:
@@ -300,7 +302,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     sess = session_ids(sessions, n) if cfg.adapt != "none" else None
 
     out = Path(out_dir) if out_dir else None
-    resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": spec.to_dict(),
+    resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": fs.spec.to_dict(),
                 "classes": classes, "data": fs.source, "num_train": int(tr_fit.size), "device": dev,
                 "train_idx_sha": _idx_hash(tr_fit)}
     if out is not None:
