@@ -49,7 +49,6 @@ def test_mismatched_channel_counts_fail_before_training(features, split):
         fit(features, split[0], method="di-gesture", epochs=1, progress=False)
 
 
-
 def test_features_with_more_channels_than_the_method_train_a_model_for_them(features, split):
     from dataclasses import replace
 

@@ -536,7 +536,7 @@ def markdown(res: dict[str, Any]) -> str:
           "test folder's instances at the test distances, grouped by whether the participant was trained on. "
           "Features: the project's alignment and spectrograms (`waveman.train.data`) with the IWR1443 windows of "
           f"`waveman.evaluate.crossdistance.mhomeges_spec`, aligned channels "
-          f"{', '.join(res.get('aligned_channels', ('DT', 'XT', 'ZT')))}; training: `waveman.train.classifier.fit`; every number "
+          f"{', '.join(res['aligned_channels'])}; training: `waveman.train.classifier.fit`; every number "
           "is scored from the saved predictions (`jobs/*/predictions.npz`).", ""]
     opts = {m: o for m, o in res.get("train_options", {}).items() if o}
     if opts:
