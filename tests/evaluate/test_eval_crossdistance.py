@@ -80,7 +80,7 @@ def test_results_schema_groups_and_saved_predictions(folder, tmp_path):
     md = (out / "report.md").read_text()
     assert "never trained on (U810)" in md and "3 m" in md and "Per participant" in md
     assert "ours+baseline (late fusion)" in md
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing -->" in docs.read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing -->" in docs.read_text()
     # a rerun reads the saved jobs back
     stamp = (out / "jobs" / "ours__s0__fixed" / "result.json").stat().st_mtime_ns
     cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], **FAST)
@@ -97,6 +97,26 @@ def test_leave_one_distance_out(folder, tmp_path):
         with np.load(tmp_path / "lodo" / "jobs" / f"baseline__s0__lodo-{d}" / "predictions.npz") as z:
             meta = open_dataset(res["dataset"]["path"]).meta
             assert set(meta["distance_m"][z["train_idx"]]) == {other}
+
+
+
+def test_leave_one_distance_out_co_trains_each_fold_with_the_teacher_of_that_fold(folder, tmp_path, monkeypatch):
+    teachers = []
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        if kw.get("teacher") is not None:
+            teachers.append((kw["test_idx"], kw["teacher"]))
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    cross_distance(folder, folder, tmp_path / "lodo", test_distances=[1.2, 3.0], leave_one_distance_out=True,
+                   methods=["baseline", "ours"], adapt="co-pooled", **FAST)
+    assert len(teachers) == 2
+    for d, (te, teacher) in zip(("1.2", "3"), teachers):
+        with np.load(tmp_path / "lodo" / "jobs" / f"baseline__s0__lodo-{d}" / "predictions.npz") as z:
+            np.testing.assert_array_equal(z["index"], te)
+            np.testing.assert_array_equal(z["prob"], teacher)
 
 
 def test_bad_input_is_named_before_training(folder, tmp_path):
@@ -159,8 +179,8 @@ def test_train_config_keeps_the_preset_and_explicit_epochs():
     assert plain == classifier.TrainConfig.for_method("ours", epochs=70, seed=1)
 
 
-def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, tmp_path, monkeypatch):
-    folder = small_folder
+def _record_fit(monkeypatch) -> dict:
+    """method -> the TrainConfig of its last ``classifier.fit`` call (the real fit still runs)."""
     seen = {}
     real_fit = classifier.fit
 
@@ -169,6 +189,12 @@ def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, t
         return real_fit(*a, **kw)
 
     monkeypatch.setattr(classifier, "fit", spy)
+    return seen
+
+
+def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, tmp_path, monkeypatch):
+    folder = small_folder
+    seen = _record_fit(monkeypatch)
     out = tmp_path / "cd"
     with pytest.raises(ValueError, match="training"):
         cd.cross_distance(folder, folder, out, train_distances=[1.2], test_distances=[3.0], training="x", **FAST)
@@ -227,7 +253,33 @@ def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, 
     assert res["adapt"] == "session"
     assert "Session adaptation" in (out / "report.md").read_text()
     # beside the plain run's section
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()
+
+
+def test_self_training_options_reach_every_method_and_name_the_section(small_folder, tmp_path, monkeypatch):
+    seen = _record_fit(monkeypatch)
+    st = {"self_train_keep": 0.8, "self_train_epochs": 2}
+    assert cd.train_options("ours", adapt="self-pooled", self_train=st) == {"adapt": "self-pooled", **st}
+    from waveman.configio import ConfigError
+    for bad, err in (({"adapt": "session", "self_train": st}, ValueError),   # nothing self-trains
+                     ({"adapt": "self-pooled", "self_train": {"self_train_keep": 2.0}}, ConfigError),
+                     ({"adapt": "self-pooled", "self_train": {"rounds": 3}}, ValueError)):
+        with pytest.raises(err, match="self.train"):
+            cd.cross_distance(small_folder, small_folder, tmp_path / "bad", train_distances=[1.2],
+                              test_distances=[3.0], **bad, **FAST)
+    assert not seen and not (tmp_path / "bad").exists()  # rejected before any reading or training
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
+                            holdout_users=["810"], adapt="self-pooled", docs=docs,
+                            self_train={**st, "self_train_epochs": None, "self_train_keep": 0.8}, **FAST)
+    for method in ("baseline", "ours"):  # None: the default
+        assert (seen[method].self_train_keep, seen[method].self_train_epochs) == (0.8, 3)
+    assert res["self_train"] == {"self_train_keep": 0.8}
+    assert "most confident 80%" in (out / "report.md").read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_self-pooled_keep-trailing_self-train-k0.8-e3 -->" \
+        in docs.read_text()
+    assert cd.docs_section(["ours"], [], False, "co-pooled", self_train={"self_train_keep": 0.5}) \
+        == "cross_distance_co-pooled"  # the defaults name no suffix
 
 
 # -- Table III ablation rows on real recordings ---------------------------------------------------
@@ -264,18 +316,20 @@ def test_ablation_variants_train_with_their_switches_and_their_base_spec(small_f
     assert a_sess.adapt == "session" and a_plain.adapt == "none"
     assert a_spec.key() == cd.mhomeges_spec("ours").key() and b_spec.key() == cd.mhomeges_spec("baseline").key()
     text = docs.read_text()
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_ablation_keep-trailing -->" in text
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_session_ablation_keep-trailing -->" in text
-    assert cd.docs_section(["baseline", "ours"], ["810"], False, "session") == "cross_distance_holdout_session"
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_ablation_keep-trailing -->" in text
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_session_ablation_keep-trailing -->" in text
+    assert cd.docs_section(["baseline", "ours"], ["U816", "813"], False, "session") == "cross_distance_holdout_session"
+    assert cd.docs_section(["baseline", "ours"], ["810", "U806"], False, "session") \
+        == "cross_distance_holdout-806-810_session"  # other held-out participants are named
     assert cd.docs_section(["ours", "alignment"], [], False, "self-pooled", "augmented") \
         == "cross_distance_self-pooled_augmented_ablation"
     # other distances than the issue's near/far sets get their own section; the order does not matter
-    assert cd.docs_section(["baseline"], ["813"], False, "co-pooled", "augmented", [2.4, 1.2, 1.8]) \
+    assert cd.docs_section(["baseline"], ["813", "816"], False, "co-pooled", "augmented", [2.4, 1.2, 1.8]) \
         == "cross_distance_holdout_train1.2-2.4m_co-pooled_augmented"
     assert cd.docs_section(["baseline"], [], False, "none", "plain", [1.65, 1.5, 1.35, 1.2], [3.0]) == "cross_distance_test3m"
     assert cd.docs_section(["baseline"], [], True, "none", "plain", [1.2, 1.5], [3.0]) == "cross_distance_lodo"
     assert cd.docs_section(["baseline", "alignment"], ["813"], False, "session", "plain", keep_trailing=True) \
-        == "cross_distance_holdout_session_ablation_keep-trailing"
+        == "cross_distance_holdout-813_session_ablation_keep-trailing"
 
 
 def _saved(path: Path, index, prob, usable, pred):
@@ -329,6 +383,27 @@ def test_co_training_takes_the_baselines_saved_answers_as_the_teacher(small_fold
     assert "Co-training" in (out / "report.md").read_text()
 
 
+def test_a_process_pool_gives_the_same_answers_and_trains_the_teachers_first(small_folder, tmp_path):
+    run = dict(train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], adapt="co-pooled",
+               methods=["baseline", "ours"], seeds=[0, 1], **FAST)
+    with pytest.raises(ValueError, match="workers"):
+        cd.cross_distance(small_folder, small_folder, tmp_path / "bad", workers=0, **run)
+    one = cd.cross_distance(small_folder, small_folder, tmp_path / "one", workers=1, **run)
+    two = cd.cross_distance(small_folder, small_folder, tmp_path / "two", workers=2, **run)
+    for name in ("baseline__s0__fixed", "baseline__s1__fixed", "ours__s0__fixed", "ours__s1__fixed"):
+        with np.load(tmp_path / "one" / "jobs" / name / "predictions.npz") as a, \
+                np.load(tmp_path / "two" / "jobs" / name / "predictions.npz") as b:
+            for k in ("index", "pred", "prob", "train_idx"):
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}: {k}")
+    for m in ("baseline", "ours"):
+        assert one["methods"][m]["test_mean"] == two["methods"][m]["test_mean"]
+    # the co-trained jobs started after the teachers of their seed were saved
+    saved = {n: (tmp_path / "two" / "jobs" / n / "result.json").stat().st_mtime_ns
+             for n in ("baseline__s0__fixed", "baseline__s1__fixed", "ours__s0__fixed", "ours__s1__fixed")}
+    assert max(saved["baseline__s0__fixed"], saved["baseline__s1__fixed"]) < min(saved["ours__s0__fixed"],
+                                                                                   saved["ours__s1__fixed"])
+
+
 def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, tmp_path, monkeypatch):
     trained = []
     real_fit = classifier.fit
@@ -355,8 +430,8 @@ def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, 
         ("baseline", ("DT", "XT", "ZT"), 3), ("ours", cd.ALIGNED_CHANNELS, 4),
         ("baseline", ("DT", "XT", "ZT"), 3), ("ours", ("DT", "XT", "ZT"), 3)]
     text = docs.read_text()
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing -->" in text
-    assert "<!-- section:cross_distance_holdout_train1.2m_test3m_keep-trailing_channels-DT-XT-ZT -->" in text
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing -->" in text
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing_channels-DT-XT-ZT -->" in text
     assert "aligned channels DT, XT, YT, ZT" in (tmp_path / "DT-XT-YT-ZT" / "report.md").read_text()
 
 

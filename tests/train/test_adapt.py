@@ -318,3 +318,35 @@ def test_evaluate_co_pooled_needs_its_teacher(features, split, adapted, monkeypa
     for s_, pr, x in zip(names, seen["priors"], seen["x"]):
         np.testing.assert_allclose(pr, want[use & (sess[te] == s_)])
         assert len(pr) == len(x)
+
+
+def test_self_training_options_are_checked_and_reach_the_pooled_self_training(features, split, adapted, monkeypatch):
+    from dataclasses import replace
+
+    import waveman.train.classifier as C
+
+    for bad in (dict(self_train_keep=0.0), dict(self_train_keep=1.5), dict(self_train_epochs=0),
+                dict(self_train_epochs=2.5)):
+        with pytest.raises(ConfigError, match=r"train\.self_train_"):
+            TrainConfig(**bad)
+    d = TrainConfig.for_method("ours", adapt="co-pooled").to_dict()
+    assert not {"self_train_keep", "self_train_epochs"} & set(d)  # old configs and jobs stay valid
+    d = TrainConfig.for_method("ours", adapt="self-pooled", self_train_keep=0.8, self_train_epochs=8).to_dict()
+    assert (d["self_train_keep"], d["self_train_epochs"]) == (0.8, 8)
+    assert TrainConfig.from_dict(d).self_train_keep == 0.8
+    res, sess = adapted
+    seen = []
+    real = C.self_train_pooled
+
+    def spy(*a, **kw):
+        seen.append((kw["keep"], kw["epochs"], kw["lr"]))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(C, "self_train_pooled", spy)
+    runs = {}
+    for keep, epochs in ((0.5, 3), (1.0, 1)):
+        cfg = replace(res.config, adapt="self-pooled", self_train_keep=keep, self_train_epochs=epochs)
+        runs[keep] = evaluate(replace(res, config=cfg), features, split[1], sessions=sess)["predictions"]["prob"]
+    lr = res.config.lr * 0.5  # SELF_TRAIN_LR_SCALE
+    assert seen == [(0.5, 3, lr), (1.0, 1, lr)]
+    assert np.abs(runs[0.5] - runs[1.0]).max() > 1e-3  # another pool and schedule: other fine-tuned answers

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 
@@ -74,6 +75,13 @@ def register(subparsers) -> None:
                          "at once; co-pooled: the aligned methods self-train on labels from their own and the "
                          "baseline's answers (co-training; needs baseline in --methods); a session is one "
                          "participant at one distance")
+    cd.add_argument("--self-train-keep", type=float, default=None,
+                    help="with an --adapt that self-trains: the share of each class's pseudo-labels kept, the "
+                         "most confident (default 0.5, waveman.train.adapt.SELF_TRAIN_KEEP)")
+    cd.add_argument("--self-train-epochs", type=int, default=None,
+                    help="with an --adapt that self-trains: fine-tuning epochs per round (default 3)")
+    cd.add_argument("--workers", type=int, default=None,
+                    help="jobs trained at once, in a process pool (default: CPU count); the results do not depend on it")
     cd.add_argument("--out", required=True)
     cd.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cd.set_defaults(func=_cross_distance)
@@ -109,6 +117,8 @@ def _cross_distance(args) -> int:
                    seeds=list(range(args.seeds)), preset=args.preset, epochs=args.epochs, docs=args.docs,
                    command=_command(), enhancer_iterations=args.enhancer_iterations,
                    training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing,
-                   aligned_channels=args.aligned_channels)
+                   aligned_channels=args.aligned_channels,
+                   self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
+                   workers=args.workers or os.cpu_count() or 1)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -29,7 +29,8 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
-``train_options``, ``keep_trailing`` and ``aligned_channels``. Accuracies are fractions in [0, 1].
+``train_options``, ``keep_trailing``, ``aligned_channels`` and ``self_train`` (the self-training
+options given). Accuracies are fractions in [0, 1].
 """
 
 from __future__ import annotations
@@ -63,6 +64,12 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
                          "keep": [0.4, 1.0]}},
 }
 TRAININGS = ("augmented", "plain")
+#: The ``adapt`` modes that self-train, and the TrainConfig fields they take as ``self_train`` options.
+SELF_TRAINING = ("self", "self-pooled", "co-pooled")
+SELF_TRAIN_OPTIONS = ("self_train_keep", "self_train_epochs")
+#: The participants docs/mhomeges.md holds out (its section ``cross_distance_holdout``); runs that hold
+#: out others write ``cross_distance_holdout-806-810``.
+HOLDOUT_USERS = ("813", "816")
 #: The issue's near (training) and far (test) distances [m], the defaults of :func:`cross_distance`.
 TRAIN_DISTANCES = (1.2, 1.35, 1.5, 1.65)
 TEST_DISTANCES = (2.55, 2.7, 2.85, 3.0)
@@ -91,7 +98,8 @@ def is_aligned(method: str) -> bool:
     return method_spec(variant(method)[0]).align_method != "none"
 
 
-def train_options(method: str, training: str = "plain", adapt: str = "none") -> dict[str, Any]:
+def train_options(method: str, training: str = "plain", adapt: str = "none",
+                  self_train: dict[str, Any] | None = None) -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
 
     ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
@@ -99,7 +107,8 @@ def train_options(method: str, training: str = "plain", adapt: str = "none") -> 
     is tested with the unsupervised per-session adaptation of :mod:`waveman.train.adapt` (a session =
     one participant at one distance; ``"self"`` and ``"self-pooled"`` add self-training on the
     sessions' own answers; ``"co-pooled"``: the aligned methods co-train with ``baseline``'s answers,
-    ``baseline`` and the other raw methods self-train pooled)."""
+    ``baseline`` and the other raw methods self-train pooled). ``self_train``: the TrainConfig
+    :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains."""
     from ..train.adapt import ADAPT_MODES
 
     base, _ = variant(method)
@@ -112,6 +121,13 @@ def train_options(method: str, training: str = "plain", adapt: str = "none") -> 
         opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
     elif adapt != "none":
         opts["adapt"] = adapt
+    if self_train:
+        bad = sorted(set(self_train) - set(SELF_TRAIN_OPTIONS))
+        if bad:
+            raise ValueError(f"self_train: unknown option(s) {bad}; allowed: {', '.join(SELF_TRAIN_OPTIONS)}")
+        if adapt not in SELF_TRAINING:
+            raise ValueError(f"self-training options go with --adapt {' | '.join(SELF_TRAINING)}, not {adapt!r}")
+        opts.update(self_train)
     return opts
 
 
@@ -288,7 +304,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    docs: str | Path | None = None, command: str = "", progress: bool = True,
                    num_threads: int = 1, enhancer_iterations: int | None = None,
                    training: str = "plain", adapt: str = "none", keep_trailing: bool = False,
-                   aligned_channels: Sequence[str] = ALIGNED_CHANNELS) -> dict[str, Any]:
+                   aligned_channels: Sequence[str] = ALIGNED_CHANNELS,
+                   self_train: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -296,16 +313,24 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     or ``"co-pooled"`` tests with the unsupervised per-session adaptation (:func:`train_options`).
     ``keep_trailing``: keep each file's last segment, the volunteer stopping the recording (left out by
     default, :mod:`waveman.io.mhomeges`). ``aligned_channels``: the aligned methods' spectrogram
-    channels (:func:`mhomeges_spec`)."""
+    channels (:func:`mhomeges_spec`). ``self_train``: options of the self-training
+    (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``workers``: jobs trained at once, in a process pool
+    (:func:`fit_job`; each with ``num_threads`` threads); the co-trained jobs start once every
+    teacher is saved. The results do not depend on it."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
-    from ..train.classifier import fit
     from ..train.data import extract_features
-    from .run import TRAIN_PRESET, enhancer_config, resolve_epochs, write_docs
+    from .protocol import run_local
+    from .run import TRAIN_PRESET, write_docs
 
     if preset not in TRAIN_PRESET:
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
-    options = {m: train_options(m, training, adapt) for m in methods}  # a bad method/``training``/``adapt`` fails here
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
+    self_train = {k: v for k, v in (self_train or {}).items() if v is not None}
+    options = {m: train_options(m, training, adapt, self_train) for m in methods}  # bad options fail here
+    if self_train:
+        train_config(variant(methods[0])[0], preset, epochs, 0, options[methods[0]])  # a bad value: ConfigError
     aligned_channels = tuple(aligned_channels)
     mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
     if adapt == "co-pooled":
@@ -358,25 +383,24 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
                                "train_options": options, "keep_trailing": bool(keep_trailing),
-                               "aligned_channels": list(aligned_channels)}
+                               "aligned_channels": list(aligned_channels), "self_train": self_train}
     from .report import machine
 
     results["machine"] = machine()
     # (job folder, training rows, distances) per method, seed and fold: read by the co-training and the fusion
     saved: dict[tuple[str, int], list[tuple[Path, np.ndarray, list, list]]] = {}
+    todo: list[dict[str, Any]] = []
+    specs = {}
     for method in methods:
         base, switches = variant(method)
-        spec = mhomeges_spec(base, aligned_channels)
-        fs = extract_features(ds, spec, cache_dir=out / "features", progress=progress)
-        runs = []
+        specs[method] = spec = mhomeges_spec(base, aligned_channels)
+        extract_features(ds, spec, cache_dir=out / "features", progress=progress)  # the jobs read this cache
         for seed in seeds:
-            fold_scores = []
-            for f_train, f_test in folds:
-                tr, te = splits(ds.meta, f_train, f_test, holdout_users)
+            for fold, (f_train, f_test) in enumerate(folds):
+                tr, _ = splits(ds.meta, f_train, f_test, holdout_users)
                 name = f"{method}__s{seed}__" + ("lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed")
                 jd = out / "jobs" / name
                 saved.setdefault((method, seed), []).append((jd, tr, f_train, f_test))
-                rfile = jd / "result.json"
                 want = {"spec": spec.key(), "preset": preset, "epochs": epochs, "enhancer_iterations": enhancer_iterations,
                         "dataset": results["dataset"]["sha256"], "holdout_users": results["holdout_users"]}
                 opts = options[method]
@@ -387,44 +411,41 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 co = opts.get("adapt") == "co-pooled"
                 if co:
                     want["teacher"] = f"baseline__s{seed}"
-                if rfile.exists():
-                    old = json.loads(rfile.read_text())
-                    if old.get("settings") == want:  # otherwise made with other settings: redo
-                        with np.load(jd / "predictions.npz") as z:  # rescored: a report follows the current scoring
-                            old.update(score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"],
-                                             f_train, f_test))
-                        fold_scores.append(old)
-                        continue
-                teacher = None
-                if co:  # the baseline's answers of this seed and fold (it runs first)
-                    with np.load(saved[("baseline", seed)][len(fold_scores)][0] / "predictions.npz") as z:
-                        if not np.array_equal(z["index"], te) or list(z["classes"]) != sorted(known):
-                            raise ValueError("co-pooled: the baseline's saved predictions are not of this split")
-                        teacher = z["prob"]
-                jd.mkdir(parents=True, exist_ok=True)
-                t0 = time.perf_counter()
-                res = fit(fs, tr, method=base, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
-                          progress=progress, num_threads=num_threads, device="cpu", labels=sorted(known),
-                          enhancer_config=enhancer_config(preset, enhancer_iterations),
-                          train_config=train_config(base, preset, epochs, seed, {**opts, **switches}) if opts else None,
-                          sessions=sessions(ds.meta), teacher=teacher, **({} if opts else switches))
-                p = res.predictions
-                np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
-                         pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
-                         train_idx=tr, classes=np.asarray(res.classes, dtype=str))
-                with np.load(jd / "predictions.npz") as z:
-                    sc = score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"], f_train, f_test)
-                sc["seconds"] = time.perf_counter() - t0
-                sc["usable_fraction"] = float(np.mean(fs.usable[te]))
-                sc["train_distances"], sc["test_distances"] = f_train, f_test
-                sc["settings"] = want
-                tmp = jd / ".result.json.tmp"
-                tmp.write_text(json.dumps(sc, indent=1))
-                tmp.replace(rfile)
+                rfile = jd / "result.json"
+                if rfile.exists() and json.loads(rfile.read_text()).get("settings") == want:
+                    continue  # finished with these settings; otherwise made with other ones: redo
+                todo.append({"method": method, "seed": seed, "dir": str(jd), "train_distances": f_train,
+                             "test_distances": f_test, "settings": want, "options": opts,
+                             "teacher": str(saved[("baseline", seed)][fold][0]) if co else None})
+    ctx = {"dataset": str(path), "features": str(out / "features"), "aligned_channels": aligned_channels,
+           "holdout_users": list(holdout_users), "preset": preset, "epochs": epochs,
+           "enhancer_iterations": enhancer_iterations, "labels": sorted(known), "num_threads": num_threads}
+    finished = []
+
+    def done(jd: str) -> None:
+        finished.append(jd)
+        if progress:
+            print(f"job {len(finished)}/{len(todo)} saved: {jd}", flush=True)
+
+    for wave in ([j for j in todo if j["teacher"] is None], [j for j in todo if j["teacher"] is not None]):
+        if not wave:  # the co-trained jobs read the saved answers of the first wave's teachers
+            continue
+        n = max(1, min(int(workers), len(wave)))
+        run_local(wave, {**ctx, "progress": progress and n == 1}, n, done, fn=fit_job)
+    for method in methods:
+        runs = []
+        for seed in seeds:
+            fold_scores = []
+            for jd, tr, f_train, f_test in saved[(method, seed)]:
+                sc = json.loads((jd / "result.json").read_text())
+                with np.load(jd / "predictions.npz") as z:  # rescored: a report follows the current scoring
+                    sc.update(score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"],
+                                    f_train, f_test))
                 fold_scores.append(sc)
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
+        base, switches = variant(method)
         results["methods"][method] = _aggregate(runs)
-        results["methods"][method]["spec"] = spec.to_dict()
+        results["methods"][method]["spec"] = specs[method].to_dict()
         results["methods"][method]["variant"] = {"method": base, **switches}
     results["fusion"] = {}
     for a, b in fusion_pairs(methods):
@@ -438,9 +459,55 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
-                               test_distances, keep_trailing, aligned_channels)
+                               test_distances, keep_trailing, aligned_channels, self_train)
         write_docs(docs, section, results, [], out)
     return results
+
+
+def fit_job(job: dict[str, Any], ctx: dict[str, Any]) -> str:
+    """Train and test one job of :func:`cross_distance` (one method, seed and fold) and save it in its
+    folder: ``predictions.npz``, then ``result.json`` (its scores and settings; written last, so a job
+    without it is not finished). A top-level function of plain arguments, so a process pool runs it;
+    the features come from the run's cache. A co-trained job reads its teacher's saved answers."""
+    from ..io.dataset import open_dataset
+    from ..train.classifier import fit
+    from ..train.data import extract_features
+    from .run import TRAIN_PRESET, enhancer_config, resolve_epochs
+
+    method, seed, preset, epochs = job["method"], job["seed"], ctx["preset"], ctx["epochs"]
+    f_train, f_test = job["train_distances"], job["test_distances"]
+    base, switches = variant(method)
+    ds = open_dataset(ctx["dataset"])
+    fs = extract_features(ds, mhomeges_spec(base, ctx["aligned_channels"]), cache_dir=ctx["features"], progress=False)
+    tr, te = splits(ds.meta, f_train, f_test, ctx["holdout_users"])
+    teacher = None
+    if job["teacher"] is not None:  # the baseline's answers of this seed and fold
+        with np.load(Path(job["teacher"]) / "predictions.npz") as z:
+            if not np.array_equal(z["index"], te) or list(z["classes"]) != ctx["labels"]:
+                raise ValueError("co-pooled: the baseline's saved predictions are not of this split")
+            teacher = z["prob"]
+    jd, opts = Path(job["dir"]), job["options"]
+    jd.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    res = fit(fs, tr, method=base, test_idx=te, seed=seed, preset=TRAIN_PRESET[preset], epochs=resolve_epochs(preset, epochs),
+              progress=ctx["progress"], num_threads=ctx["num_threads"], device="cpu", labels=ctx["labels"],
+              enhancer_config=enhancer_config(preset, ctx["enhancer_iterations"]),
+              train_config=train_config(base, preset, epochs, seed, {**opts, **switches}) if opts else None,
+              sessions=sessions(ds.meta), teacher=teacher, **({} if opts else switches))
+    p = res.predictions
+    np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
+             pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
+             train_idx=tr, classes=np.asarray(res.classes, dtype=str))
+    with np.load(jd / "predictions.npz") as z:
+        sc = score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"], f_train, f_test)
+    sc["seconds"] = time.perf_counter() - t0
+    sc["usable_fraction"] = float(np.mean(fs.usable[te]))
+    sc["train_distances"], sc["test_distances"] = f_train, f_test
+    sc["settings"] = job["settings"]
+    tmp = jd / ".result.json.tmp"
+    tmp.write_text(json.dumps(sc, indent=1))
+    tmp.replace(jd / "result.json")
+    return str(jd)
 
 
 def fusion_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
@@ -473,16 +540,20 @@ def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
 def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
                  adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
                  test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
-                 aligned_channels: Sequence[str] = ALIGNED_CHANNELS) -> str:
-    """The docs/results.md section a run writes: one per split, adaptation, training, distances other
+                 aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None) -> str:
+    """The docs/results.md section a run writes: one per split (held-out participants other than
+    :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
     the ablation rows ``_ablation``, for runs that keep the files' last segments ``_keep-trailing``
-    and for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``), so runs
-    never overwrite each other's tables."""
+    for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``) and for
+    self-training options other than the defaults (``_self-train-k0.8-e8``), so runs never overwrite
+    each other's tables."""
     from .protocol import ABLATION_ROWS
 
+    users = sorted(str(u).lstrip("Uu") for u in holdout_users)
     name = "cross_distance_lodo" if leave_one_distance_out else (
-        "cross_distance_holdout" if holdout_users else "cross_distance")
+        "cross_distance_holdout" + ("" if users == sorted(HOLDOUT_USERS) else "-" + "-".join(users))
+        if holdout_users else "cross_distance")
     for tag, dists, default in (("train", train_distances, TRAIN_DISTANCES), ("test", test_distances, TEST_DISTANCES)):
         d = sorted(np.round(np.asarray(dists, float), 3))
         if d != sorted(default) and not leave_one_distance_out:  # LODO: one section, whatever the distances
@@ -490,7 +561,16 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
     ablation = {v for _, v in ABLATION_ROWS} - {"ours", "baseline"}
     return (name + ("" if adapt == "none" else f"_{adapt}") + ("" if training == "plain" else f"_{training}")
             + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else "")
-            + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels)))
+            + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels))
+            + _self_train_tag(self_train))
+
+
+def _self_train_tag(self_train: dict[str, Any] | None) -> str:
+    from ..train.adapt import SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP
+
+    st = self_train or {}
+    keep, ep = st.get("self_train_keep", SELF_TRAIN_KEEP), st.get("self_train_epochs", SELF_TRAIN_EPOCHS)
+    return "" if (keep, ep) == (SELF_TRAIN_KEEP, SELF_TRAIN_EPOCHS) else f"_self-train-k{keep:g}-e{ep}"
 
 
 def _merge_folds(folds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -544,16 +624,22 @@ def markdown(res: dict[str, Any]) -> str:
               f"`adapt=\"{res.get('adapt', 'none')}\"`; `waveman.evaluate.crossdistance.train_options`): "
               + "; ".join(f"{m}: `{json.dumps(o, sort_keys=True)}`" for m, o in opts.items())
               + ("" if set(opts) >= set(res["methods"]) else "; the other methods train with the preset alone") + ".", ""]
+    from ..train.adapt import SELF_TRAIN_KEEP
+
+    st = res.get("self_train") or {}
+    share = ("more confident half" if st.get("self_train_keep", SELF_TRAIN_KEEP) == SELF_TRAIN_KEEP
+             else f"most confident {st['self_train_keep']:.0%}")
+    tuned = "" if "self_train_epochs" not in st else f" for {st['self_train_epochs']} epochs"
     if res.get("adapt", "none") != "none":
         L += ["Session adaptation (`waveman.train.adapt`, unsupervised, no label of a test session is used): every "
               "input has the mean input of its session (one participant at one distance) subtracted, and each "
               "session is classified with BatchNorm statistics re-estimated on its own inputs (AdaBN)."
               + (" Self-training (`adapt=\"self\"`): each session is then answered by a copy of the model "
-                 "fine-tuned on the session's class-balanced, more confident half of its own answers (pseudo-labels) "
+                 f"fine-tuned{tuned} on the session's class-balanced, {share} of its own answers (pseudo-labels) "
                  "together with labelled training rows, and adapted with AdaBN again."
                  if res["adapt"] == "self" else "")
-              + (" Pooled self-training (`adapt=\"self-pooled\"`): the balanced, more confident half of every test "
-                 "session's answers is pooled, one copy of the model is fine-tuned on the pool together with "
+              + (f" Pooled self-training (`adapt=\"self-pooled\"`): the balanced, {share} of every test "
+                 f"session's answers is pooled, one copy of the model is fine-tuned{tuned} on the pool together with "
                  "labelled training rows, in two rounds (each labels with the previous copy), and each session is "
                  "answered by that copy after AdaBN on the session."
                  if res["adapt"] in ("self-pooled", "co-pooled") else "")

@@ -387,7 +387,7 @@ def run_jobs(jobs: Sequence[Job], ctx: Context, executor: str = "local", workers
 
     if todo:
         if executor == "local":
-            _run_local(todo, ctx, workers, done)
+            run_local(todo, ctx, workers, done)
         elif executor == "ray":
             _run_ray(todo, ctx, ray_address, done)
         else:
@@ -397,17 +397,21 @@ def run_jobs(jobs: Sequence[Job], ctx: Context, executor: str = "local", workers
     return [results[j.key] for j in jobs]
 
 
-def _run_local(jobs: Sequence[Job], ctx: Context, workers: int | None, done: Callable) -> None:
+def run_local(jobs: Sequence, ctx, workers: int | None, done: Callable, fn: Callable | None = None) -> None:
+    """``fn(job, ctx)`` (default :func:`run_job`) for every job, in this process or, with more than
+    one worker, in a pool of spawned processes (``fn`` then a top-level function); ``done`` gets each
+    return value as it comes."""
+    fn = run_job if fn is None else fn
     n = max(1, int(workers or min(len(jobs), os.cpu_count() or 1)))
     if n == 1:
         for j in jobs:
-            done(run_job(j, ctx))
+            done(fn(j, ctx))
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
-        futs = [pool.submit(run_job, j, ctx) for j in jobs]
+        futs = [pool.submit(fn, j, ctx) for j in jobs]
         for f in as_completed(futs):
             done(f.result())
 

@@ -54,7 +54,8 @@ ADAPT_MODES = ("none", "session", "self", "self-pooled", "co-pooled")
 
 #: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels
 #: kept (the most confident), the fine-tuning epochs, the number of labelled training rows mixed
-#: in, and the fine-tuning learning rate as a fraction of the training one.
+#: in, and the fine-tuning learning rate as a fraction of the training one. The first two are the
+#: defaults of ``TrainConfig.self_train_keep`` and ``self_train_epochs``.
 SELF_TRAIN_KEEP = 0.5
 SELF_TRAIN_EPOCHS = 3
 SELF_TRAIN_ANCHORS = 2000

@@ -29,8 +29,8 @@ import torch.nn.functional as F
 from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
-from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_LR_SCALE, adapt_batchnorm, centre_sessions,
-                    self_train, self_train_pooled, session_ids, session_means, session_seed)
+from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP, SELF_TRAIN_LR_SCALE,
+                    adapt_batchnorm, centre_sessions, self_train, self_train_pooled, session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
@@ -80,6 +80,11 @@ class TrainConfig:
     #: (:mod:`waveman.train.adapt`; ``fit``/``evaluate`` then need ``sessions``). Left out of
     #: ``to_dict`` at ``"none"``.
     adapt: str = "none"
+    #: Self-training (``adapt`` ``"self"``, ``"self-pooled"``, ``"co-pooled"``): the share of each
+    #: class's pseudo-labels kept, the most confident, and the fine-tuning epochs of each round.
+    #: Left out of ``to_dict`` at their defaults.
+    self_train_keep: float = SELF_TRAIN_KEEP
+    self_train_epochs: int = SELF_TRAIN_EPOCHS
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -102,6 +107,11 @@ class TrainConfig:
             raise ConfigError(f"train.label_smoothing: must be in [0, 1), got {self.label_smoothing}")
         if self.adapt not in ADAPT_MODES:
             raise ConfigError(f"train.adapt: {self.adapt!r} is not one of {list(ADAPT_MODES)}")
+        if not 0.0 < self.self_train_keep <= 1.0:
+            raise ConfigError(f"train.self_train_keep: must be in (0, 1], got {self.self_train_keep}")
+        if not isinstance(self.self_train_epochs, int) or isinstance(self.self_train_epochs, bool) \
+                or self.self_train_epochs < 1:
+            raise ConfigError(f"train.self_train_epochs: must be an integer >= 1, got {self.self_train_epochs!r}")
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -118,7 +128,8 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = to_dict(self)
-        for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none")):
+        for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none"),
+                           ("self_train_keep", SELF_TRAIN_KEEP), ("self_train_epochs", SELF_TRAIN_EPOCHS)):
             if d[k] == default:
                 del d[k]
         return d
@@ -479,7 +490,8 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
         if cfg.adapt in ("self", "self-pooled", "co-pooled"):
             ax, ay = _anchors(result, fs, x, sess_all, dev)
             tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
-                        label_smoothing=cfg.label_smoothing, device=dev)
+                        label_smoothing=cfg.label_smoothing, keep=cfg.self_train_keep,
+                        epochs=cfg.self_train_epochs, device=dev)
         if cfg.adapt in ("self-pooled", "co-pooled"):
             pooled = self_train_pooled(result.model, [xs[usable & (sess == s)] for s in names], ax, ay,
                                        seed=cfg.seed, **tune,
