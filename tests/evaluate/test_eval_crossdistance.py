@@ -388,6 +388,10 @@ def test_a_process_pool_gives_the_same_answers_and_trains_the_teachers_first(sma
                methods=["baseline", "ours"], seeds=[0, 1], **FAST)
     with pytest.raises(ValueError, match="workers"):
         cd.cross_distance(small_folder, small_folder, tmp_path / "bad", workers=0, **run)
+    from waveman.cli import main
+    assert main(["evaluate", "cross-distance", "--train-data", str(small_folder), "--test-data", str(small_folder),
+                 "--workers", "0", "--out", str(tmp_path / "bad")]) == 2  # not "one per core"
+    assert not (tmp_path / "bad").exists()
     one = cd.cross_distance(small_folder, small_folder, tmp_path / "one", workers=1, **run)
     two = cd.cross_distance(small_folder, small_folder, tmp_path / "two", workers=2, **run)
     for name in ("baseline__s0__fixed", "baseline__s1__fixed", "ours__s0__fixed", "ours__s1__fixed"):

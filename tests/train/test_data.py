@@ -66,3 +66,19 @@ def test_farther_positions_are_sparser(features):
     d = features.density
     pos = features.meta["position"]
     assert np.median(d[pos == "P1"]) > 2 * np.median(d[pos == "P6"])
+
+
+def test_the_feature_cache_is_written_even_when_the_features_come_from_the_memo(dataset_path, features, tmp_path):
+    """A process pool's workers read the cache the parent filled; a memo hit must not skip it."""
+    from waveman.train.data import extract_features
+
+    for folder in ("a", "b"):  # the features are memoised already (the session fixture)
+        again = extract_features(dataset_path, method_spec("ours"), cache_dir=tmp_path / folder, progress=False)
+        assert again is features
+        (cache,) = (tmp_path / folder).glob("*.npz")
+        with np.load(cache) as z:
+            np.testing.assert_array_equal(z["x"], features.x)
+            np.testing.assert_array_equal(z["usable"], features.usable)
+    fresh = extract_features(dataset_path, method_spec("ours"), cache_dir=tmp_path / "a", memo=False, progress=False)
+    np.testing.assert_array_equal(fresh.x, features.x)  # read back from the file
+    assert not list(tmp_path.glob("*/*.tmp.npz"))

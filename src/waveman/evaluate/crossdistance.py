@@ -64,8 +64,7 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
                          "keep": [0.4, 1.0]}},
 }
 TRAININGS = ("augmented", "plain")
-#: The ``adapt`` modes that self-train, and the TrainConfig fields they take as ``self_train`` options.
-SELF_TRAINING = ("self", "self-pooled", "co-pooled")
+#: The TrainConfig fields a run takes as ``self_train`` options (with an ``adapt`` that self-trains).
 SELF_TRAIN_OPTIONS = ("self_train_keep", "self_train_epochs")
 #: The participants docs/mhomeges.md holds out (its section ``cross_distance_holdout``); runs that hold
 #: out others write ``cross_distance_holdout-806-810``.
@@ -109,7 +108,7 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     sessions' own answers; ``"co-pooled"``: the aligned methods co-train with ``baseline``'s answers,
     ``baseline`` and the other raw methods self-train pooled). ``self_train``: the TrainConfig
     :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains."""
-    from ..train.adapt import ADAPT_MODES
+    from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
     if training not in TRAININGS:
@@ -125,8 +124,8 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
         bad = sorted(set(self_train) - set(SELF_TRAIN_OPTIONS))
         if bad:
             raise ValueError(f"self_train: unknown option(s) {bad}; allowed: {', '.join(SELF_TRAIN_OPTIONS)}")
-        if adapt not in SELF_TRAINING:
-            raise ValueError(f"self-training options go with --adapt {' | '.join(SELF_TRAINING)}, not {adapt!r}")
+        if adapt not in SELF_TRAINING_MODES:
+            raise ValueError(f"self-training options go with --adapt {' | '.join(SELF_TRAINING_MODES)}, not {adapt!r}")
         opts.update(self_train)
     return opts
 
@@ -314,9 +313,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     ``keep_trailing``: keep each file's last segment, the volunteer stopping the recording (left out by
     default, :mod:`waveman.io.mhomeges`). ``aligned_channels``: the aligned methods' spectrogram
     channels (:func:`mhomeges_spec`). ``self_train``: options of the self-training
-    (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``workers``: jobs trained at once, in a process pool
-    (:func:`fit_job`; each with ``num_threads`` threads); the co-trained jobs start once every
-    teacher is saved. The results do not depend on it."""
+    (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``workers``:
+    jobs trained at once, in a process pool (:func:`fit_job`; each with ``num_threads`` threads);
+    the co-trained jobs start once every teacher is saved. The results do not depend on it."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.data import extract_features

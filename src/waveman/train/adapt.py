@@ -51,6 +51,8 @@ import torch
 from torch import nn
 
 ADAPT_MODES = ("none", "session", "self", "self-pooled", "co-pooled")
+#: The modes that self-train (and read ``TrainConfig.self_train_keep`` / ``self_train_epochs``).
+SELF_TRAINING_MODES = ("self", "self-pooled", "co-pooled")
 
 #: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels
 #: kept (the most confident), the fine-tuning epochs, the number of labelled training rows mixed

@@ -30,7 +30,8 @@ from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
 from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP, SELF_TRAIN_LR_SCALE,
-                    adapt_batchnorm, centre_sessions, self_train, self_train_pooled, session_ids, session_means, session_seed)
+                    SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, self_train, self_train_pooled,
+                    session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
@@ -487,7 +488,7 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
         sess = sess_all[idx]
         xs = centre_sessions(xs, sess, usable)
         names = np.unique(sess[usable])
-        if cfg.adapt in ("self", "self-pooled", "co-pooled"):
+        if cfg.adapt in SELF_TRAINING_MODES:
             ax, ay = _anchors(result, fs, x, sess_all, dev)
             tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
                         label_smoothing=cfg.label_smoothing, keep=cfg.self_train_keep,

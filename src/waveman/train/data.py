@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Sequence
@@ -260,18 +261,22 @@ def extract_features(dataset, spec: FeatureSpec, cache_dir: str | Path | None = 
                      memo: bool = True) -> FeatureSet:
     """Featurise every sample of ``dataset`` (a :class:`waveman.io.dataset.Dataset` or a path).
 
-    With ``cache_dir`` the arrays are stored as ``<sha256[:16]>-<spec key>.npz`` and reused;
-    within one process the result is also memoised (the protocol featurises each dataset once
-    per spec, then trains many models on it).
+    With ``cache_dir`` the arrays are stored as ``<sha256[:16]>-<spec key>.npz`` and reused (also
+    when they came from the memo, so other processes find them there); within one process the
+    result is also memoised (the protocol featurises each dataset once per spec, then trains many
+    models on it).
     """
     from ..io.dataset import Dataset, open_dataset
 
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     sha = ds.sha256()
     key = (sha, spec.key())
-    if memo and key in _MEMO:
-        return _MEMO[key]
     cache = Path(cache_dir) / f"{sha[:16]}-{spec.key()}.npz" if cache_dir else None
+    if memo and key in _MEMO:
+        fs = _MEMO[key]
+        if cache is not None and not cache.exists():
+            _save_cache(cache, fs)
+        return fs
     labels = _labels_of(ds.meta, len(ds))
     if cache is not None and cache.exists():
         z = np.load(cache, allow_pickle=False)
@@ -295,13 +300,19 @@ def extract_features(dataset, spec: FeatureSpec, cache_dir: str | Path | None = 
                 user[i] = [getattr(f.user, k) for k in USER_FIELDS]
         fs = FeatureSet(x, labels, usable, density, user, spec, dict(ds.meta), {"path": str(ds.path), "sha256": sha})
         if cache is not None:
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_name(cache.stem + ".tmp.npz")
-            np.savez(tmp, x=x, usable=usable, density=density, user=user)
-            tmp.replace(cache)
+            _save_cache(cache, fs)
     if memo:
         _MEMO[key] = fs
     return fs
+
+
+def _save_cache(cache: Path, fs: FeatureSet) -> None:
+    """Write a feature cache atomically; the temporary name is per process, so processes that
+    featurise the same dataset at once each replace the file whole."""
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_name(f"{cache.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, x=fs.x, usable=fs.usable, density=fs.density, user=fs.user)
+    tmp.replace(cache)
 
 
 def density_split(density: np.ndarray, quantile: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
