@@ -429,7 +429,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for wave in ([j for j in todo if j["teacher"] is None], [j for j in todo if j["teacher"] is not None]):
         if not wave:  # the co-trained jobs read the saved answers of the first wave's teachers
             continue
-        n = max(1, min(int(workers), len(wave)))
+        n = min(workers, len(wave))
         run_local(wave, {**ctx, "progress": progress and n == 1}, n, done, fn=fit_job)
     for method in methods:
         runs = []
