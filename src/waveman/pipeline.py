@@ -87,6 +87,9 @@ class Pipeline:
                  num_threads: int | None = None, onnx_path: str | Path | None = None):
         if backend not in ("torch", "onnx"):
             raise ValueError(f"backend: {backend!r} is not one of ['torch', 'onnx']")
+        if spec.kind == "spectrum" and spec.features.snr_reference != "none":
+            raise ValueError(f"features.snr_reference={spec.features.snr_reference!r}: the model expects SNR "
+                             "referenced to a whole session, which the runtime pipeline does not keep")
         # inference runs on the CPU (edge hub); a GPU-trained model is moved here
         self.spec, self.model = spec, model.cpu().eval()
         self.enhancer = enhancer.cpu().eval() if enhancer is not None else None

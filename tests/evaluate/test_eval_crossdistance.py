@@ -419,6 +419,10 @@ def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, 
     monkeypatch.setattr(classifier, "fit", spy)
     assert cd.mhomeges_spec("ours").features.channels == cd.ALIGNED_CHANNELS == ("DT", "XT", "YT", "ZT")
     assert cd.mhomeges_spec("baseline").features.channels == ("DT", "XT", "ZT")  # raw methods keep their own
+    # an SNR channel is referenced to its session (participant and distance); without one, nothing is
+    assert cd.mhomeges_spec("ours", ("DT", "ST")).features.snr_reference == "session"
+    assert cd.mhomeges_spec("ours").features.snr_reference == "none"
+    assert cd.mhomeges_spec("baseline", ("DT", "ST")).features.snr_reference == "none"
     from waveman.configio import ConfigError
     with pytest.raises(ConfigError, match="'QT' is unknown"):
         cd.cross_distance(small_folder, small_folder, tmp_path / "bad", train_distances=[1.2], test_distances=[3.0],

@@ -113,3 +113,19 @@ def test_extract_aligns_then_builds_the_stack():
     assert np.allclose(spec, spectrograms(align(frames, AlignConfig(), "paper").frames))
     batch, aligned = extract_batch([frames, frames], method="rigid")
     assert batch.shape == (2,) + FeatureConfig().shape and all(a.method == "rigid" for a in aligned)
+
+
+def test_snr_channel_bins_the_points_snr_and_leaves_older_specs_unchanged():
+    # every point at 12.3 dB: bin floor(12.3 / 32 * 32) = 12 of the default 0-32 dB window
+    frames = [PointCloud.from_xyz([0.0, 0.1], [1.5, 1.5], [0.0, 0.0], [0.0, 0.0], [1.0, 1.0], snr=[12.3, 12.3],
+                                  frame_index=i) for i in range(4)]
+    s = spectrograms(frames, FeatureConfig(channels=("ST",), time_steps=4, normalise="none"))
+    assert np.all(s[0].argmax(axis=0) == 12) and np.isclose(s.sum(), 8.0)
+    # a spec without ST writes neither SNR field, so its key (and every saved cache and job) stays as it was
+    assert not {"snr_db", "snr_reference"} & set(FeatureConfig().to_dict())
+    st = FeatureConfig(channels=("DT", "ST"), snr_reference="session")
+    assert FeatureConfig.from_dict(st.to_dict()) == st and st.to_dict()["snr_reference"] == "session"
+    with pytest.raises(ConfigError, match="needs the ST channel"):
+        FeatureConfig(snr_reference="session")
+    with pytest.raises(ConfigError, match="snr_reference"):
+        FeatureConfig(channels=("ST",), snr_reference="frame")

@@ -350,3 +350,60 @@ def test_self_training_options_are_checked_and_reach_the_pooled_self_training(fe
     lr = res.config.lr * 0.5  # SELF_TRAIN_LR_SCALE
     assert seen == [(0.5, 3, lr), (1.0, 1, lr)]
     assert np.abs(runs[0.5] - runs[1.0]).max() > 1e-3  # another pool and schedule: other fine-tuned answers
+
+
+def _snr_rows(level_db, rng, n=40):
+    """ST spectrograms (n, 1, 32, 8) of a session at ``level_db``: "bright" rows 1.5 dB above it,
+    "dim" rows 1.5 dB below, each point +-1 dB of scatter."""
+    from waveman.features.spectrogram import FeatureConfig, spectrograms
+    from waveman.radar.pointcloud import PointCloud
+
+    cfg = FeatureConfig(channels=("ST",), time_steps=8)
+    y = np.arange(n) % 2  # 1: bright
+    rows = []
+    for k in y:
+        frames = [PointCloud.from_xyz(np.zeros(20), np.full(20, 1.5), np.zeros(20), np.zeros(20), np.ones(20),
+                                      snr=level_db + (1.5 if k else -1.5) + rng.uniform(-1, 1, 20), frame_index=f)
+                  for f in range(8)]
+        rows.append(spectrograms(frames, cfg))
+    return np.stack(rows), y
+
+
+def test_snr_referencing_removes_the_sessions_level_and_keeps_the_difference_between_gestures():
+    from waveman.train.adapt import reference_snr
+
+    rng = np.random.default_rng(0)
+    (xa, ya), (xb, yb) = _snr_rows(11.0, rng), _snr_rows(7.0, rng)  # session B 4 dB weaker (farther)
+    x, y = np.concatenate([xa, xb]), np.concatenate([ya, yb])
+    sess = np.array(["A"] * len(xa) + ["B"] * len(xb), dtype=object)
+    ref, shifts = reference_snr(x, sess, channel=0)
+    assert shifts["B"] - shifts["A"] == 4  # 1-dB bins
+    assert np.allclose(ref.sum(axis=(1, 2, 3)), x.sum(axis=(1, 2, 3)))  # moved, not cut: all inside the window
+
+    def centroid_accuracy(z):  # trained on session A, tested on session B
+        za, zb = z[sess == "A"].reshape(len(xa), -1), z[sess == "B"].reshape(len(xb), -1)
+        c = np.stack([za[ya == k].mean(0) for k in (0, 1)])
+        return np.mean(np.argmin(((zb[:, None] - c[None]) ** 2).sum(-1), 1) == yb)
+
+    assert centroid_accuracy(x) <= 0.6  # absolute SNR: B's bright rows look like A's dim ones
+    assert centroid_accuracy(ref) >= 0.95
+
+
+def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, split):
+    from dataclasses import replace
+
+    from waveman.train.data import FeatureSet
+
+    spec = features.spec
+    spec = replace(spec, features=spec.features.replace(channels=spec.features.channels + ("ST",),
+                                                         snr_reference="session"))
+    x = np.concatenate([features.x, features.x[:, :1]], axis=1)  # any values: only the checks are tested
+    fs = replace(features, x=x, spec=spec)
+    assert isinstance(fs, FeatureSet)
+    cfg = TrainConfig.for_method("baseline", epochs=1)
+    with pytest.raises(ValueError, match="snr_reference='session' needs the session"):
+        fit(fs, split[0], train_config=cfg, progress=False, num_threads=1)
+    res = fit(fs, split[0], train_config=cfg, sessions=np.asarray(fs.meta["position"]).astype(str),
+              progress=False, num_threads=1)
+    with pytest.raises(ValueError, match="runtime pipeline"):
+        res.pipeline()

@@ -105,6 +105,15 @@ def test_speed_scales_only_the_velocity_axis():
     assert torch.allclose(y[:, 1:], x[:, 1:])
 
 
+def test_the_snr_channel_follows_neither_scale_nor_speed_nor_offset():
+    fc = FeatureConfig(channels=("DT", "XT", "ST"))
+    aug = Augmenter(AugmentConfig(scale=0.2, speed=0.2, offset_m=0.1), fc)
+    x = _blob(22.0, 16.0, n=64)
+    y = aug(x, torch.Generator().manual_seed(2))
+    assert torch.allclose(y[:, 2], x[:, 2])  # a point's SNR is not a position or a speed
+    assert not torch.allclose(y[:, :2], x[:, :2])
+
+
 def test_point_dropout_thins_counts_by_the_keep_probability():
     gen = torch.Generator().manual_seed(0)
     x = torch.zeros(200, 1, 32, 32)

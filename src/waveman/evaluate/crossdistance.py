@@ -158,6 +158,9 @@ def mhomeges_spec(method: str, aligned_channels: Sequence[str] = ALIGNED_CHANNEL
       and leave every other bin empty).
     - x/z windows +-0.8 m about the centre: arm gestures at these distances span about +-0.6 m
       and the far-range angular noise widens them.
+    - An SNR-time channel (``ST`` among ``aligned_channels``) is referenced to its session
+      (participant and distance; ``FeatureConfig.snr_reference``): its level differs by several
+      dB between participants at one distance (docs/mhomeges.md, "The SNR channel").
     - DBSCAN eps 0.3 m, 4 samples: at 2.55-3 m the arm gives about 14 points per frame after
       cleaning, half of the near-range density, and 0.15 m splits it into fragments.
     """
@@ -168,6 +171,7 @@ def mhomeges_spec(method: str, aligned_channels: Sequence[str] = ALIGNED_CHANNEL
     f = base.features
     if base.align_method != "none":
         f = replace(f, channels=tuple(aligned_channels), velocity_mps=(-5.7, 5.7), x_m=(-0.8, 0.8), z_m=(-0.8, 0.8),
+                    snr_reference="session" if "ST" in aligned_channels else "none",
                     range_m=(al.reference_distance_m - 0.8, al.reference_distance_m + 0.8),
                     y_m=(al.reference_distance_m - 0.8, al.reference_distance_m + 0.8))
     else:
@@ -599,6 +603,8 @@ def _pct(v, s=None) -> str:
 
 def markdown(res: dict[str, Any]) -> str:
     """The report: one row per method and participant group, one column per test distance."""
+    from ..train.adapt import SELF_TRAIN_KEEP, SNR_REFERENCE_QUANTILE
+
     L = []
     if res.get("command"):
         L += ["Command:", "", "```", res["command"], "```", ""]
@@ -615,7 +621,10 @@ def markdown(res: dict[str, Any]) -> str:
           "test folder's instances at the test distances, grouped by whether the participant was trained on. "
           "Features: the project's alignment and spectrograms (`waveman.train.data`) with the IWR1443 windows of "
           f"`waveman.evaluate.crossdistance.mhomeges_spec`, aligned channels "
-          f"{', '.join(res['aligned_channels'])}; training: `waveman.train.classifier.fit`; every number "
+          f"{', '.join(res['aligned_channels'])}"
+          + (f" (ST, the SNR against time, referenced to its session: `waveman.train.adapt.reference_snr`, the "
+             f"session's {SNR_REFERENCE_QUANTILE:.0%} SNR quantile at the window centre)" if "ST" in res["aligned_channels"] else "")
+          + "; training: `waveman.train.classifier.fit`; every number "
           "is scored from the saved predictions (`jobs/*/predictions.npz`).", ""]
     opts = {m: o for m, o in res.get("train_options", {}).items() if o}
     if opts:
@@ -623,7 +632,6 @@ def markdown(res: dict[str, Any]) -> str:
               f"`adapt=\"{res.get('adapt', 'none')}\"`; `waveman.evaluate.crossdistance.train_options`): "
               + "; ".join(f"{m}: `{json.dumps(o, sort_keys=True)}`" for m, o in opts.items())
               + ("" if set(opts) >= set(res["methods"]) else "; the other methods train with the preset alone") + ".", ""]
-    from ..train.adapt import SELF_TRAIN_KEEP
 
     st = res.get("self_train") or {}
     share = ("more confident half" if st.get("self_train_keep", SELF_TRAIN_KEEP) == SELF_TRAIN_KEEP

@@ -21,7 +21,8 @@ from .align import USER_ESTIMATORS, AlignConfig, align
 from .metrics import consistency_metrics
 from .spectrogram import CHANNELS, FeatureConfig, spectrograms
 
-ALL_CHANNELS = tuple(CHANNELS)
+#: The seven channels of the paper (Section III-C); ST, the points' SNR, is left out of this report.
+ALL_CHANNELS = tuple(c for c in CHANNELS if c != "ST")
 
 
 @dataclass

@@ -13,6 +13,7 @@ ET    elevation [deg]              ``elevation_deg``
 XT    x (lateral) [m]              ``x_m``
 YT    y (boresight) [m]            ``y_m``
 ZT    z (vertical) [m]             ``z_m``
+ST    SNR [dB]                     ``snr_db``
 ====  ===========================  =====================
 
 The output of :func:`spectrograms` is float32 ``(C, H, T)``: channel, bin (low to high), time.
@@ -45,6 +46,7 @@ CHANNELS: dict[str, tuple[str, str, float]] = {
     "XT": ("x", "x_m", 1.0),
     "YT": ("y", "y_m", 1.0),
     "ZT": ("z", "z_m", 1.0),
+    "ST": ("snr", "snr_db", 1.0),
 }
 
 
@@ -57,6 +59,9 @@ class FeatureConfig:
     ``weight``: ``"amplitude"`` (the paper's amplitude-weighted histograms) or ``"count"``.
     ``log_weight``: weights ``log1p(amplitude / mean amplitude)`` instead of the amplitude, which
     tames the few strongest reflectors without discarding amplitude.
+    ``snr_reference``: ``"session"`` shifts the ST channel of every session so its SNR level sits
+    at the same place (:func:`waveman.train.adapt.reference_snr`, applied by ``fit`` and
+    ``evaluate``, which then need the session of every row); ``"none"`` keeps absolute SNR.
     """
 
     channels: tuple[str, ...] = ("DT", "XT", "ZT")
@@ -69,9 +74,11 @@ class FeatureConfig:
     x_m: tuple[float, float] = (-0.6, 0.6)
     y_m: tuple[float, float] = (0.9, 2.1)
     z_m: tuple[float, float] = (-0.6, 0.6)
+    snr_db: tuple[float, float] = (0.0, 32.0)
     normalise: Literal["max", "sum", "none"] = "max"
     weight: Literal["amplitude", "count"] = "count"
     log_weight: bool = True
+    snr_reference: Literal["none", "session"] = "none"
 
     def __post_init__(self) -> None:
         if not isinstance(self.channels, tuple) or not self.channels:
@@ -91,6 +98,10 @@ class FeatureConfig:
                 raise ConfigError(f"features.{field}: need finite low < high, got ({lo}, {hi})")
         if self.normalise not in ("max", "sum", "none"):
             raise ConfigError(f"features.normalise: {self.normalise!r} is not one of max, sum, none")
+        if self.snr_reference not in ("none", "session"):
+            raise ConfigError(f"features.snr_reference: {self.snr_reference!r} is not one of none, session")
+        if self.snr_reference != "none" and "ST" not in self.channels:
+            raise ConfigError("features.snr_reference: referencing needs the ST channel")
         if self.weight not in ("amplitude", "count"):
             raise ConfigError(f"features.weight: {self.weight!r} is not one of amplitude, count")
 
@@ -128,6 +139,10 @@ class FeatureConfig:
         d = to_dict(self)
         for _, field, _ in CHANNELS.values():
             d[field] = list(getattr(self, field))
+        if "ST" not in self.channels:  # keeps the key of every spec made before the SNR channel
+            for k in ("snr_db", "snr_reference"):
+                if getattr(self, k) == getattr(FeatureConfig, k):
+                    del d[k]
         return d
 
 

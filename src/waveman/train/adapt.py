@@ -33,6 +33,12 @@ decision boundaries to the session. None uses a label of the session it adapts t
    aligned one). Where the two views err differently the product labels better than either, and
    the fine-tuned copy, which still answers alone, learns from those labels.
 
+Before any of them, a model whose features hold the SNR-time channel with
+``FeatureConfig.snr_reference = "session"`` has that channel referenced to its session
+(:func:`reference_snr`, in training and in testing, whatever ``adapt`` is): the SNR of a point
+carries the reflectivity of what moves, but its level is set by the session's link budget
+(range, the person, the radar's gain).
+
 Assumption: the rows of a session cover the gestures about evenly (in mHomeGes every person
 recorded every gesture at every distance). On a session of one gesture, centring would remove
 the gesture itself, and the balanced assignment would spread it over every class. A deployment
@@ -74,6 +80,40 @@ def session_ids(sessions: Sequence, n: int) -> np.ndarray:
     if len(s) != n:
         raise ValueError(f"sessions: {len(s)} entries for {n} rows")
     return s
+
+
+#: The SNR quantile of a session that :func:`reference_snr` puts at the centre of the ST window.
+#: An upper quantile, not the median: detection cuts the low end of a far session's SNR
+#: distribution at its threshold, which would bias a median upwards.
+SNR_REFERENCE_QUANTILE = 0.9
+
+
+def reference_snr(x: np.ndarray, sessions: np.ndarray, channel: int,
+                  quantile: float = SNR_REFERENCE_QUANTILE) -> tuple[np.ndarray, dict[str, int]]:
+    """``x`` (N, C, H, T) with channel ``channel`` (the ST spectrograms) of each session shifted
+    along its SNR bins, so the ``quantile`` of the session's pooled SNR histogram (the sum over its
+    rows and time steps) falls in bin ``H // 2``: a gain control per session. Bins moved in from
+    outside are empty. Returns the new array and the shift of each session in bins (positive:
+    towards higher SNR)."""
+    out = np.array(x, np.float32, copy=True)
+    h = out.shape[2]
+    shifts: dict[str, int] = {}
+    sessions = np.asarray(sessions, dtype=object)
+    for s in np.unique(sessions):
+        rows = np.flatnonzero(sessions == s)
+        pooled = out[rows, channel].sum(axis=(0, 2), dtype=np.float64)
+        if not pooled.sum() > 0:
+            shifts[str(s)] = 0
+            continue
+        q = int(np.searchsorted(np.cumsum(pooled) / pooled.sum(), quantile))
+        k = shifts[str(s)] = h // 2 - q
+        block = np.roll(out[rows, channel], k, axis=1)
+        if k > 0:
+            block[:, :k] = 0
+        elif k < 0:
+            block[:, k:] = 0
+        out[rows, channel] = block
+    return out, shifts
 
 
 def session_means(x: np.ndarray, sessions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:

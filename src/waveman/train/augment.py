@@ -24,6 +24,9 @@ property change moves them:
   histogram holds about ``density`` points.
 - ``prob``: the probability that an instance is augmented at all (the others pass unchanged).
 
+The SNR channel (ST) follows none of them: a point's SNR is neither a position nor a speed, so
+only the time axis and the point dropout change it.
+
 Axis changes are a bilinear resampling of each channel (zeros outside), after which each channel
 keeps its original peak (``normalise`` ``"max"`` / ``"none"``) or sum (``"sum"``).
 """
@@ -43,6 +46,7 @@ from ..configio import ConfigError, from_dict, to_dict
 AXES: dict[str, tuple[str, str]] = {
     "RT": ("pos", "range_m"), "YT": ("pos", "y_m"), "XT": ("pos", "x_m"), "ZT": ("pos", "z_m"),
     "DT": ("vel", "velocity_mps"), "HT": ("ang", "azimuth_deg"), "ET": ("ang", "elevation_deg"),
+    "ST": ("level", "snr_db"),
 }
 
 
@@ -127,7 +131,7 @@ class Augmenter:
             half = (hi - lo) / 2.0
             if kind == "vel":
                 f[:, ci] = a * s
-            else:
+            elif kind != "level":  # the SNR of a point does not follow the gesture's geometry
                 f[:, ci] = a
             if kind == "pos" and c.offset_m > 0:
                 o[:, ci] = off[:, ci] / half

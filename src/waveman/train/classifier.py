@@ -30,7 +30,7 @@ from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
 from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP, SELF_TRAIN_LR_SCALE,
-                    SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, self_train, self_train_pooled,
+                    SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, reference_snr, self_train, self_train_pooled,
                     session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
@@ -242,6 +242,18 @@ def _as_featureset(data, spec, cache_dir, progress) -> FeatureSet:
     return extract_features(data, spec, cache_dir=cache_dir, progress=progress)
 
 
+def _referenced(fs: FeatureSet, sessions) -> FeatureSet:
+    """``fs`` with its ST channel referenced to each row's session when its spec asks for it
+    (``FeatureConfig.snr_reference``; :func:`~waveman.train.adapt.reference_snr`)."""
+    f = fs.spec.features if fs.spec.kind == "spectrum" else None
+    if f is None or f.snr_reference == "none":
+        return fs
+    if sessions is None:
+        raise ValueError("features.snr_reference='session' needs the session of every row (sessions=...)")
+    x, _ = reference_snr(fs.x, session_ids(sessions, len(fs)), f.channels.index("ST"))
+    return replace(fs, x=x)
+
+
 def _check_features(fs: FeatureSet, spec, model_name: str) -> None:
     if fs.x.ndim != 4:
         raise ValueError(f"features: expected (N, C, H, T), got shape {fs.x.shape}")
@@ -277,7 +289,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     (featurised here with the method's spec), or ``{"x": (N,C,H,T), "labels": [...]}``.
     ``train_idx`` defaults to every row. With ``out_dir``: config.json, a checkpoint per epoch
     (an interrupted run resumes from it), enhancer.pt, metrics.json, predictions.npz, model.wvm.
-    ``sessions`` (one id per row; needed with ``adapt="session"`` or ``"self"``): see :mod:`waveman.train.adapt`.
+    ``sessions`` (one id per row; needed with ``adapt="session"`` or ``"self"``, and for features with
+    ``snr_reference="session"``): see :mod:`waveman.train.adapt`.
     ``teacher`` (``adapt="co-pooled"``): another model's probabilities for the rows ``test_idx``, see :func:`evaluate`.
     Raises ValueError before any training for an empty split, a single class, a class without
     training samples, features whose shape does not match the method's input, or missing sessions.
@@ -312,6 +325,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
     sess = session_ids(sessions, n) if cfg.adapt != "none" else None
+    fs = _referenced(fs, sessions)
 
     out = Path(out_dir) if out_dir else None
     resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": fs.spec.to_dict(),
@@ -465,6 +479,8 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
     ``result.classes``; a row the teacher could not use (all zeros) is labelled by the model alone.
     """
     fs = data if isinstance(data, FeatureSet) else extract_features(data, result.spec)
+    if x is None:  # fit passes inputs it has referenced already
+        fs = _referenced(fs, sessions)
     dev = resolve_device(device)
     idx = _index(idx, len(fs), "idx")
     if idx.size == 0:
