@@ -429,18 +429,22 @@ def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, 
                           aligned_channels=["DT", "QT"], **FAST)
     assert not trained and not (tmp_path / "bad").exists()  # rejected before any reading or training
     docs = tmp_path / "results.md"
-    for chans in (cd.ALIGNED_CHANNELS, ("DT", "XT", "ZT")):
+    for chans in (cd.ALIGNED_CHANNELS, ("DT", "XT", "ZT"), ("DT", "XT", "ZT", "ST")):
         res = cd.cross_distance(small_folder, small_folder, tmp_path / "-".join(chans), train_distances=[1.2],
                                 test_distances=[3.0], holdout_users=["810"], docs=docs, **FAST, aligned_channels=chans)
         assert res["aligned_channels"] == list(chans)
         assert res["methods"]["ours"]["spec"]["features"]["channels"] == list(chans)
     assert [(m, c, s[1]) for m, c, s in trained] == [
         ("baseline", ("DT", "XT", "ZT"), 3), ("ours", cd.ALIGNED_CHANNELS, 4),
-        ("baseline", ("DT", "XT", "ZT"), 3), ("ours", ("DT", "XT", "ZT"), 3)]
+        ("baseline", ("DT", "XT", "ZT"), 3), ("ours", ("DT", "XT", "ZT"), 3),
+        ("baseline", ("DT", "XT", "ZT"), 3), ("ours", ("DT", "XT", "ZT", "ST"), 4)]
     text = docs.read_text()
     assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing -->" in text
     assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing_channels-DT-XT-ZT -->" in text
     assert "aligned channels DT, XT, YT, ZT" in (tmp_path / "DT-XT-YT-ZT" / "report.md").read_text()
+    # the SNR channel is referenced to its session, and the report says so
+    assert res["methods"]["ours"]["spec"]["features"]["snr_reference"] == "session"
+    assert "referenced to its session" in (tmp_path / "DT-XT-ZT-ST" / "report.md").read_text()
 
 
 def test_the_depth_channel_of_an_aligned_gesture_sits_about_the_reference_distance(small_folder, tmp_path):
