@@ -392,14 +392,11 @@ def test_snr_referencing_removes_the_sessions_level_and_keeps_the_difference_bet
 def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, split):
     from dataclasses import replace
 
-    from waveman.train.data import FeatureSet
-
     spec = features.spec
     spec = replace(spec, features=spec.features.replace(channels=spec.features.channels + ("ST",),
                                                          snr_reference="session"))
     x = np.concatenate([features.x, features.x[:, :1]], axis=1)  # any values: only the checks are tested
     fs = replace(features, x=x, spec=spec)
-    assert isinstance(fs, FeatureSet)
     cfg = TrainConfig.for_method("baseline", epochs=1)
     with pytest.raises(ValueError, match="snr_reference='session' needs the session"):
         fit(fs, split[0], train_config=cfg, progress=False, num_threads=1)

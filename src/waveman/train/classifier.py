@@ -467,7 +467,8 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
     ``result.spec``): ``accuracy``, ``per_<column>`` accuracy dicts, ``reject_rate`` (fraction of
     reject samples answered ``"none"``), ``gesture_accuracy`` and ``predictions`` arrays.
 
-    ``x`` overrides the inputs (already enhanced); otherwise the enhancer is applied here.
+    ``x`` overrides the inputs (already enhanced, and referenced where the spec's ``snr_reference`` asks);
+    otherwise the enhancer and the referencing are applied here.
     Unusable rows are predicted ``"none"`` (wrong for a gesture, right for a reject motion).
     With ``adapt="session"`` the rows of each session in ``idx`` are centred on their own mean and
     classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``);
