@@ -374,7 +374,7 @@ def test_snr_referencing_removes_the_sessions_level_and_keeps_the_difference_bet
 
     rng = np.random.default_rng(0)
     (xa, ya), (xb, yb) = _snr_rows(11.0, rng), _snr_rows(7.0, rng)  # session B 4 dB weaker (farther)
-    x, y = np.concatenate([xa, xb]), np.concatenate([ya, yb])
+    x = np.concatenate([xa, xb])
     sess = np.array(["A"] * len(xa) + ["B"] * len(xb), dtype=object)
     ref, shifts = reference_snr(x, sess, channel=0)
     assert shifts["B"] - shifts["A"] == 4  # 1-dB bins
