@@ -256,18 +256,24 @@ def test_session_adaptation_is_recorded_and_reaches_fit(small_folder, tmp_path, 
     assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_session_keep-trailing -->" in docs.read_text()
 
 
+def _rejected_before_any_work(folder, tmp_path, seen, match, cases):
+    """Each (options, error) of ``cases`` fails with ``error`` before any reading or training."""
+    for bad, err in cases:
+        with pytest.raises(err, match=match):
+            cd.cross_distance(folder, folder, tmp_path / "bad", train_distances=[1.2], test_distances=[3.0],
+                              **bad, **FAST)
+    assert not seen and not (tmp_path / "bad").exists()
+
+
 def test_self_training_options_reach_every_method_and_name_the_section(small_folder, tmp_path, monkeypatch):
     seen = _record_fit(monkeypatch)
     st = {"self_train_keep": 0.8, "self_train_epochs": 2}
     assert cd.train_options("ours", adapt="self-pooled", self_train=st) == {"adapt": "self-pooled", **st}
     from waveman.configio import ConfigError
-    for bad, err in (({"adapt": "session", "self_train": st}, ValueError),   # nothing self-trains
-                     ({"adapt": "self-pooled", "self_train": {"self_train_keep": 2.0}}, ConfigError),
-                     ({"adapt": "self-pooled", "self_train": {"rounds": 3}}, ValueError)):
-        with pytest.raises(err, match="self.train"):
-            cd.cross_distance(small_folder, small_folder, tmp_path / "bad", train_distances=[1.2],
-                              test_distances=[3.0], **bad, **FAST)
-    assert not seen and not (tmp_path / "bad").exists()  # rejected before any reading or training
+    _rejected_before_any_work(small_folder, tmp_path, seen, "self.train", (
+        ({"adapt": "session", "self_train": st}, ValueError),   # nothing self-trains
+        ({"adapt": "self-pooled", "self_train": {"self_train_keep": 2.0}}, ConfigError),
+        ({"adapt": "self-pooled", "self_train": {"rounds": 3}}, ValueError)))
     out, docs = tmp_path / "cd", tmp_path / "results.md"
     res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
                             holdout_users=["810"], adapt="self-pooled", docs=docs,
@@ -280,6 +286,26 @@ def test_self_training_options_reach_every_method_and_name_the_section(small_fol
         in docs.read_text()
     assert cd.docs_section(["ours"], [], False, "co-pooled", self_train={"self_train_keep": 0.5}) \
         == "cross_distance_co-pooled"  # the defaults name no suffix
+
+
+def test_propagation_reaches_every_method_and_names_the_section(small_folder, tmp_path, monkeypatch):
+    seen = _record_fit(monkeypatch)
+    assert cd.train_options("ours", adapt="co-pooled", propagate=5)["propagate_k"] == 5
+    assert cd.train_options("baseline", adapt="co-pooled", propagate=5)["propagate_k"] == 5  # the teacher too
+    from waveman.configio import ConfigError
+    _rejected_before_any_work(small_folder, tmp_path, seen, "propagate", (
+        ({"adapt": "none", "propagate": 3}, ValueError), ({"adapt": "session", "propagate": -2}, ConfigError)))
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
+                            holdout_users=["810"], adapt="session", propagate=3, docs=docs, **FAST)
+    for method in ("baseline", "ours"):
+        assert seen[method].propagate_k == 3
+        assert json.loads((out / "jobs" / f"{method}__s0__fixed" / "result.json").read_text())["settings"]["train"] \
+            == {"adapt": "session", "propagate_k": 3}
+    assert res["propagate"] == 3
+    assert "3 nearest rows" in (out / "report.md").read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_session_keep-trailing_propagate-k3 -->" \
+        in docs.read_text()
 
 
 # -- Table III ablation rows on real recordings ---------------------------------------------------
@@ -355,6 +381,60 @@ def test_fuse_multiplies_probabilities_and_leaves_unusable_rows_to_the_other_mod
     assert cd.fusion_pairs(["baseline", "ours", "alignment", "attention"]) == [
         ("ours", "baseline"), ("alignment", "baseline")]
     assert cd.fusion_pairs(["ours", "attention"]) == []
+
+
+def test_an_ensemble_answers_with_the_mean_of_its_members_probabilities(tmp_path):
+    # row 0: the members disagree, the mean picks push (0.55); row 1: unusable -> the first member's answer
+    _saved(tmp_path / "m0", [5, 6], [[0.8, 0.2], [0, 0]], [True, False], ["down", "none"])
+    _saved(tmp_path / "m1", [5, 6], [[0.1, 0.9], [0, 0]], [True, False], ["push", "none"])
+    e = cd.answers([tmp_path / "m0", tmp_path / "m1"])
+    assert list(e["pred"]) == ["push", "none"]
+    np.testing.assert_allclose(e["prob"][0], [0.45, 0.55])
+    assert list(cd.answers(tmp_path / "m0")["pred"]) == ["down", "none"]  # one folder: that model
+    # an ensemble fuses like one model: 0.45 * 0.9 (down) against 0.55 * 0.1 (push)
+    _saved(tmp_path / "b", [5, 6], [[0.9, 0.1], [0.5, 0.5]], [True, True], ["down", "down"])
+    assert list(cd.fuse([[tmp_path / "m0", tmp_path / "m1"], tmp_path / "b"])["pred"]) == ["down", "down"]
+    _saved(tmp_path / "m2", [5, 7], [[1, 0]] * 2, [True] * 2, ["down"] * 2)
+    with pytest.raises(ValueError, match="same rows"):
+        cd.answers([tmp_path / "m0", tmp_path / "m2"])
+
+
+def test_ensemble_members_train_with_their_own_seeds_and_teachers(small_folder, tmp_path, monkeypatch):
+    seen = []
+    real_fit = classifier.fit
+
+    def spy(*a, **kw):
+        seen.append((kw["method"], kw["train_config"].seed))
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(classifier, "fit", spy)
+    run = dict(train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], adapt="co-pooled",
+               methods=["ours", "baseline"], **FAST)
+    with pytest.raises(ValueError, match="members"):
+        cd.cross_distance(small_folder, small_folder, tmp_path / "x", members=0, **run)
+    assert not seen
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(small_folder, small_folder, out, members=2, docs=docs, **run)
+    assert sorted(seen) == [("baseline", 0), ("baseline", 1000), ("ours", 0), ("ours", 1000)]
+    job = json.loads((out / "jobs" / "ours__s0-m1__fixed" / "result.json").read_text())
+    assert job["settings"]["teacher"] == "baseline__s0-m1"
+    for method in ("ours", "baseline"):  # the method's score is that of the mean of its members' probabilities
+        probs = []
+        for name in (f"{method}__s0__fixed", f"{method}__s0-m1__fixed"):
+            with np.load(out / "jobs" / name / "predictions.npz") as z:
+                probs.append(z["prob"])
+                index, true, usable, classes, train_idx = (z[k] for k in ("index", "true", "usable", "classes", "train_idx"))
+        pred = np.where(usable, classes[np.mean(probs, 0).argmax(1)], "none")
+        meta = open_dataset(res["dataset"]["path"]).meta
+        want = cd.score(meta, {"index": index, "true": true, "pred": pred}, train_idx, [1.2], [3.0])
+        assert res["methods"][method]["test_mean"] == pytest.approx(want["test_mean"])
+    assert res["members"] == 2
+    assert "mean of the probabilities of 2 models" in (out / "report.md").read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_co-pooled_keep-trailing_members-2 -->" \
+        in docs.read_text()
+    seen.clear()
+    one = cd.cross_distance(small_folder, small_folder, out, **run)  # member 0 is the seed's single model
+    assert not seen and one["members"] == 1
 
 
 def test_co_training_takes_the_baselines_saved_answers_as_the_teacher(small_folder, tmp_path, monkeypatch):

@@ -7,7 +7,7 @@ from torch import nn
 
 from waveman.configio import ConfigError
 from waveman.train.adapt import (adapt_batchnorm, balanced_assignment, centre_sessions, confident_pseudo_labels,
-                                 self_train, self_train_pooled, session_ids, session_pseudo_labels)
+                                 propagate, self_train, self_train_pooled, session_ids, session_pseudo_labels)
 from waveman.train.classifier import TrainConfig, evaluate, fit
 from waveman.train.data import FeatureSet
 
@@ -404,3 +404,79 @@ def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, 
               progress=False, num_threads=1)
     with pytest.raises(ValueError, match="runtime pipeline"):
         res.pipeline()
+
+
+def _noisy_session(rng, n=120, k=4, right=0.6, offset=0.0):
+    """One session of ``k`` gestures repeated ``n // k`` times: inputs in tight clusters per
+    gesture (a person repeating a gesture). The answers are right and sure (0.7) on a ``right``
+    share of the rows; on the others a wrong class narrowly leads (0.45 against 0.35 for the
+    right one)."""
+    y = np.repeat(np.arange(k), n // k)
+    centres = rng.normal(0, 1, (k, 6, 8))
+    x = (centres[y] + 0.3 * rng.normal(0, 1, (len(y), 6, 8)) + offset).astype(np.float32)
+    wrong = rng.random(len(y)) >= right
+    other = (y + rng.integers(1, k, len(y))) % k
+    prob = np.full((len(y), k), 0.3 / (k - 1))
+    prob[np.arange(len(y)), y] = 0.7
+    prob[wrong] = 0.2 / (k - 2)
+    prob[wrong, y[wrong]] = 0.35
+    prob[wrong, other[wrong]] = 0.45
+    return x, y, prob
+
+
+def test_propagation_lets_a_repetitions_neighbours_outvote_its_wrong_answer():
+    """Each row's 5 nearest repetitions are mostly of its own gesture and mostly answered right, so
+    one step of smoothing corrects most of the wrong answers (measured: 57 % -> 100 %)."""
+    rng = np.random.default_rng(0)
+    x, y, prob = _noisy_session(rng)
+    q = propagate(prob, x, np.array(["a"] * len(y), object), k=5, alpha=0.5)
+    assert q.shape == prob.shape and q.dtype == np.float32
+    np.testing.assert_allclose(q.sum(1), 1.0, atol=1e-5)
+    before, after = (prob.argmax(1) == y).mean(), (q.argmax(1) == y).mean()
+    assert before < 0.7 and after > 0.85, (before, after)
+    # a small weight leaves the answers as they were
+    q_lo = propagate(prob, x, np.array(["a"] * len(y), object), k=5, alpha=0.1)
+    assert (q_lo.argmax(1) == prob.argmax(1)).all()
+
+
+def test_propagation_stays_within_a_session_and_keeps_a_lone_row():
+    """Two sessions of the same inputs but opposite answers: neighbours are drawn from a row's own
+    session only, whatever the other session holds. A session offset (a gain common to it) does not
+    change its neighbourhoods: the inputs are centred per session."""
+    rng = np.random.default_rng(1)
+    x, y, prob = _noisy_session(rng, right=1.0)
+    two_x = np.concatenate([x, x + 5.0])
+    two_p = np.concatenate([prob, prob[:, ::-1]])
+    sess = np.array(["a"] * len(y) + ["b"] * len(y), object)
+    q = propagate(two_p, two_x, sess, k=5, alpha=0.5)
+    np.testing.assert_allclose(q[:len(y)], propagate(prob, x, sess[:len(y)], k=5, alpha=0.5), atol=1e-6)
+    assert (q[:len(y)].argmax(1) == y).all() and (q[len(y):].argmax(1) == 3 - y).all()
+    lone = propagate(prob[:1], x[:1], np.array(["c"], object), k=5)
+    np.testing.assert_allclose(lone, prob[:1], atol=1e-6)
+    for bad in (dict(k=0), dict(k=2.5), dict(k=3, alpha=1.0), dict(k=3, alpha=0.0)):
+        with pytest.raises(ValueError, match="propagate"):
+            propagate(prob, x, sess[:len(y)], **bad)
+    with pytest.raises(ValueError, match="propagate"):
+        propagate(prob, x[:-1], sess[:len(y)], k=3)
+
+
+def test_evaluate_smooths_the_adapted_answers_when_asked(features, split, adapted):
+    from dataclasses import replace
+
+    from waveman.train.adapt import centre_sessions as centre
+
+    for bad in (dict(propagate_k=-1), dict(propagate_k=2.0), dict(adapt="session", propagate_k=3, propagate_alpha=1.0)):
+        with pytest.raises(ConfigError, match=r"train\.propagate_"):
+            TrainConfig(**bad)
+    with pytest.raises(ConfigError, match="needs an adapt mode"):
+        TrainConfig(propagate_k=3)
+    assert not {"propagate_k", "propagate_alpha"} & set(TrainConfig.for_method("ours", adapt="session").to_dict())
+    assert TrainConfig.for_method("ours", adapt="session", propagate_k=5).to_dict()["propagate_k"] == 5
+    res, sess = adapted
+    idx = split[1]
+    a = evaluate(res, features, idx, sessions=sess)["predictions"]
+    b = evaluate(replace(res, config=replace(res.config, propagate_k=4)), features, idx, sessions=sess)["predictions"]
+    ok = a["usable"]
+    xs = centre(features.x[idx], sess[idx], ok)
+    np.testing.assert_allclose(b["prob"][ok], propagate(a["prob"][ok], xs[ok], sess[idx][ok], k=4), atol=1e-5)
+    assert (b["pred"] != a["pred"]).any()  # some answers change

@@ -80,6 +80,12 @@ def register(subparsers) -> None:
                          "most confident (default 0.5, waveman.train.adapt.SELF_TRAIN_KEEP)")
     cd.add_argument("--self-train-epochs", type=int, default=None,
                     help="with an --adapt that self-trains: fine-tuning epochs per round (default 3)")
+    cd.add_argument("--propagate", type=int, default=0, metavar="K",
+                    help="with an --adapt mode: smooth every method's answers within each test session over its K "
+                         "nearest neighbours (waveman.train.adapt.propagate; default 0, off)")
+    cd.add_argument("--members", type=int, default=1, metavar="M",
+                    help="answer each seed with an ensemble of M models per method, the mean of their probabilities "
+                         "(seeds s, s+1000, ...; default 1)")
     cd.add_argument("--workers", type=int, default=None,
                     help="jobs trained at once, in a process pool (default: CPU count); the results do not depend on it")
     cd.add_argument("--out", required=True)
@@ -119,6 +125,6 @@ def _cross_distance(args) -> int:
                    training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing,
                    aligned_channels=args.aligned_channels,
                    self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
-                   workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
+                   propagate=args.propagate, members=args.members, workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -29,8 +29,15 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_distance``, ``participants``), ``per_participant`` and ``confusions`` (:func:`score`), and
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
-``train_options``, ``keep_trailing``, ``aligned_channels`` and ``self_train`` (the self-training
-options given). Accuracies are fractions in [0, 1].
+``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
+options given), ``propagate`` and ``members``. Accuracies are fractions in [0, 1].
+
+``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
+"Simple and scalable predictive uncertainty estimation using deep ensembles", NeurIPS 2017): the
+mean of the probabilities of ``members`` models trained alike with the seeds
+``seed + MEMBER_SEED_STRIDE * k`` (:func:`member_seed`; member 0 is the seed's single model, so
+its saved job is reused), each co-trained with the baseline's member of the same seed
+(:func:`answers`).
 """
 
 from __future__ import annotations
@@ -64,6 +71,8 @@ MHOMEGES_TRAIN: dict[str, dict[str, Any]] = {
                          "keep": [0.4, 1.0]}},
 }
 TRAININGS = ("augmented", "plain")
+#: ``members`` > 1: member k of seed s trains with seed ``s + MEMBER_SEED_STRIDE * k``.
+MEMBER_SEED_STRIDE = 1000
 #: The TrainConfig fields a run takes as ``self_train`` options (with an ``adapt`` that self-trains).
 SELF_TRAIN_OPTIONS = ("self_train_keep", "self_train_epochs")
 #: The participants docs/mhomeges.md holds out (its section ``cross_distance_holdout``); runs that hold
@@ -98,7 +107,7 @@ def is_aligned(method: str) -> bool:
 
 
 def train_options(method: str, training: str = "plain", adapt: str = "none",
-                  self_train: dict[str, Any] | None = None) -> dict[str, Any]:
+                  self_train: dict[str, Any] | None = None, propagate: int = 0) -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
 
     ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
@@ -107,7 +116,9 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     one participant at one distance; ``"self"`` and ``"self-pooled"`` add self-training on the
     sessions' own answers; ``"co-pooled"``: the aligned methods co-train with ``baseline``'s answers,
     ``baseline`` and the other raw methods self-train pooled). ``self_train``: the TrainConfig
-    :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains."""
+    :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains. ``propagate``: every
+    method's answers smoothed over each test session's ``propagate`` nearest neighbours
+    (``TrainConfig.propagate_k``, the teacher's too), with an ``adapt`` other than ``"none"``."""
     from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
@@ -127,6 +138,10 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
         if adapt not in SELF_TRAINING_MODES:
             raise ValueError(f"self-training options go with --adapt {' | '.join(SELF_TRAINING_MODES)}, not {adapt!r}")
         opts.update(self_train)
+    if propagate:
+        if adapt == "none":
+            raise ValueError("--propagate smooths the answers within each test session: it needs an --adapt mode")
+        opts["propagate_k"] = propagate
     return opts
 
 
@@ -308,7 +323,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    num_threads: int = 1, enhancer_iterations: int | None = None,
                    training: str = "plain", adapt: str = "none", keep_trailing: bool = False,
                    aligned_channels: Sequence[str] = ALIGNED_CHANNELS,
-                   self_train: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:
+                   self_train: dict[str, Any] | None = None, workers: int = 1, propagate: int = 0,
+                   members: int = 1) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -317,7 +333,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     ``keep_trailing``: keep each file's last segment, the volunteer stopping the recording (left out by
     default, :mod:`waveman.io.mhomeges`). ``aligned_channels``: the aligned methods' spectrogram
     channels (:func:`mhomeges_spec`). ``self_train``: options of the self-training
-    (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``workers``:
+    (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``propagate``: the
+    neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off). ``members``:
+    models per method and seed, answering as an ensemble (module docstring). ``workers``:
     jobs trained at once, in a process pool (:func:`fit_job`; each with ``num_threads`` threads);
     the co-trained jobs start once every teacher is saved. The results do not depend on it."""
     from ..io import mhomeges as mh
@@ -330,9 +348,11 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         raise ValueError(f"preset {preset!r} is not one of {list(TRAIN_PRESET)}")
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
+    if not isinstance(members, int) or isinstance(members, bool) or members < 1:
+        raise ValueError(f"members: must be an integer >= 1, got {members!r}")
     self_train = {k: v for k, v in (self_train or {}).items() if v is not None}
-    options = {m: train_options(m, training, adapt, self_train) for m in methods}  # bad options fail here
-    if self_train:
+    options = {m: train_options(m, training, adapt, self_train, propagate) for m in methods}  # bad options fail here
+    if self_train or propagate:
         train_config(variant(methods[0])[0], preset, epochs, 0, options[methods[0]])  # a bad value: ConfigError
     aligned_channels = tuple(aligned_channels)
     mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
@@ -386,11 +406,13 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "dataset": {"path": str(path), "sha256": ds.sha256(), "samples": len(ds)},
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
                                "train_options": options, "keep_trailing": bool(keep_trailing),
-                               "aligned_channels": list(aligned_channels), "self_train": self_train}
+                               "aligned_channels": list(aligned_channels), "self_train": self_train,
+                               "propagate": int(propagate), "members": members}
     from .report import machine
 
     results["machine"] = machine()
-    # (job folder, training rows, distances) per method, seed and fold: read by the co-training and the fusion
+    # (job folders of the members, training rows, distances) per method, seed and fold: read by the co-training,
+    # the scoring and the fusion
     saved: dict[tuple[str, int], list[tuple[Path, np.ndarray, list, list]]] = {}
     todo: list[dict[str, Any]] = []
     specs = {}
@@ -401,25 +423,27 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         for seed in seeds:
             for fold, (f_train, f_test) in enumerate(folds):
                 tr, _ = splits(ds.meta, f_train, f_test, holdout_users)
-                name = f"{method}__s{seed}__" + ("lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed")
-                jd = out / "jobs" / name
-                saved.setdefault((method, seed), []).append((jd, tr, f_train, f_test))
-                want = {"spec": spec.key(), "preset": preset, "epochs": epochs, "enhancer_iterations": enhancer_iterations,
-                        "dataset": results["dataset"]["sha256"], "holdout_users": results["holdout_users"]}
-                opts = options[method]
-                if opts:  # plain jobs keep their old settings (and stay valid)
-                    want["train"] = opts
-                if switches:
-                    want["variant"] = switches
-                co = opts.get("adapt") == "co-pooled"
-                if co:
-                    want["teacher"] = f"baseline__s{seed}"
-                rfile = jd / "result.json"
-                if rfile.exists() and json.loads(rfile.read_text()).get("settings") == want:
-                    continue  # finished with these settings; otherwise made with other ones: redo
-                todo.append({"method": method, "seed": seed, "dir": str(jd), "train_distances": f_train,
-                             "test_distances": f_test, "settings": want, "options": opts,
-                             "teacher": str(saved[("baseline", seed)][fold][0]) if co else None})
+                fold_name = "lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed"
+                jds = [out / "jobs" / f"{method}__s{seed}{_member_tag(k)}__{fold_name}" for k in range(members)]
+                saved.setdefault((method, seed), []).append((jds, tr, f_train, f_test))
+                for k, jd in enumerate(jds):
+                    want = {"spec": spec.key(), "preset": preset, "epochs": epochs,
+                            "enhancer_iterations": enhancer_iterations, "dataset": results["dataset"]["sha256"],
+                            "holdout_users": results["holdout_users"]}
+                    opts = options[method]
+                    if opts:  # plain jobs keep their old settings (and stay valid)
+                        want["train"] = opts
+                    if switches:
+                        want["variant"] = switches
+                    co = opts.get("adapt") == "co-pooled"
+                    if co:
+                        want["teacher"] = f"baseline__s{seed}{_member_tag(k)}"
+                    rfile = jd / "result.json"
+                    if rfile.exists() and json.loads(rfile.read_text()).get("settings") == want:
+                        continue  # finished with these settings; otherwise made with other ones: redo
+                    todo.append({"method": method, "seed": member_seed(seed, k), "dir": str(jd),
+                                 "train_distances": f_train, "test_distances": f_test, "settings": want,
+                                 "options": opts, "teacher": str(saved[("baseline", seed)][fold][0][k]) if co else None})
     ctx = {"dataset": str(path), "features": str(out / "features"), "aligned_channels": aligned_channels,
            "holdout_users": list(holdout_users), "preset": preset, "epochs": epochs,
            "enhancer_iterations": enhancer_iterations, "labels": sorted(known), "num_threads": num_threads}
@@ -439,11 +463,11 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         runs = []
         for seed in seeds:
             fold_scores = []
-            for jd, tr, f_train, f_test in saved[(method, seed)]:
-                sc = json.loads((jd / "result.json").read_text())
-                with np.load(jd / "predictions.npz") as z:  # rescored: a report follows the current scoring
-                    sc.update(score(ds.meta, {k: z[k] for k in ("index", "true", "pred")}, z["train_idx"],
-                                    f_train, f_test))
+            for jds, tr, f_train, f_test in saved[(method, seed)]:
+                jobs = [json.loads((jd / "result.json").read_text()) for jd in jds]
+                sc = {**jobs[0], "seconds": sum(j["seconds"] for j in jobs)}
+                a = answers(jds)  # rescored: a report follows the current scoring
+                sc.update(score(ds.meta, a, a["train_idx"], f_train, f_test))
                 fold_scores.append(sc)
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
         base, switches = variant(method)
@@ -454,15 +478,15 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for a, b in fusion_pairs(methods):
         runs = []
         for seed in seeds:
-            fold_scores = [score(ds.meta, fuse([jd, jb]), tr, f_train, f_test)
-                           for (jd, tr, f_train, f_test), (jb, *_) in zip(saved[(a, seed)], saved[(b, seed)])]
+            fold_scores = [score(ds.meta, fuse([ja, jb]), tr, f_train, f_test)
+                           for (ja, tr, f_train, f_test), (jb, *_) in zip(saved[(a, seed)], saved[(b, seed)])]
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
         results["fusion"][f"{a}+{b}"] = _aggregate(runs)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
-                               test_distances, keep_trailing, aligned_channels, self_train)
+                               test_distances, keep_trailing, aligned_channels, self_train, propagate, members)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -521,19 +545,50 @@ def fusion_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     return [(m, "baseline") for m in methods if is_aligned(m)]
 
 
-def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
-    """Late fusion of the saved predictions of models tested on the same rows: the answer is the
-    class with the largest product of the models' probabilities (sum of log-probabilities). A row
-    unusable for one model (zero probabilities) is left to the others; a row unusable for all keeps
-    the first model's answer."""
-    zs = []
-    for jd in job_dirs:
-        with np.load(Path(jd) / "predictions.npz") as z:
-            zs.append({k: z[k] for k in ("index", "true", "pred", "prob", "usable", "classes")})
+def member_seed(seed: int, k: int) -> int:
+    """The training seed of member ``k`` of an ensemble of ``seed`` (member 0: ``seed`` itself)."""
+    return int(seed) + MEMBER_SEED_STRIDE * int(k)
+
+
+def _member_tag(k: int) -> str:
+    return "" if k == 0 else f"-m{k}"
+
+
+def _same_rows(zs: list[dict[str, np.ndarray]], what: str, dirs) -> None:
     ref = zs[0]
     for z in zs[1:]:
         if not (np.array_equal(z["index"], ref["index"]) and np.array_equal(z["classes"], ref["classes"])):
-            raise ValueError(f"fuse: {list(job_dirs)} were not tested on the same rows and classes")
+            raise ValueError(f"{what}: {dirs} were not tested on the same rows and classes")
+
+
+def answers(job_dirs: str | Path | Sequence[str | Path]) -> dict[str, np.ndarray]:
+    """The saved answers of one model (its job folder) or of an ensemble (the folders of its members,
+    tested on the same rows): the arrays of ``predictions.npz`` (``index``, ``true``, ``pred``, ``prob``,
+    ``usable``, ``classes``, ``train_idx``). An ensemble's ``prob`` is the mean of its members'
+    probabilities and its answer the most probable class; rows unusable for the first member keep
+    its answer ("none")."""
+    dirs = [job_dirs] if isinstance(job_dirs, (str, Path)) else list(job_dirs)
+    zs = []
+    for jd in dirs:
+        with np.load(Path(jd) / "predictions.npz") as z:
+            zs.append({k: z[k] for k in z.files})
+    _same_rows(zs, "answers", dirs)
+    ref = zs[0]
+    if len(zs) == 1:
+        return ref
+    prob = np.mean([z["prob"] for z in zs], axis=0)
+    pred = np.where(ref["usable"], ref["classes"][np.argmax(prob, axis=1)], ref["pred"])
+    return {**ref, "prob": prob, "pred": pred}
+
+
+def fuse(models: Sequence[str | Path | Sequence[str | Path]]) -> dict[str, np.ndarray]:
+    """Late fusion of the saved predictions of models tested on the same rows (each a job folder, or
+    the member folders of an ensemble, :func:`answers`): the answer is the class with the largest
+    product of the models' probabilities (sum of log-probabilities). A row unusable for one model
+    (zero probabilities) is left to the others; a row unusable for all keeps the first model's answer."""
+    zs = [answers(m) for m in models]
+    _same_rows(zs, "fuse", list(models))
+    ref = zs[0]
     logp = sum(np.log(np.clip(z["prob"], 1e-6, None)) * z["usable"][:, None] for z in zs)
     any_usable = np.any([z["usable"] for z in zs], axis=0)
     pred = np.where(any_usable, ref["classes"][np.argmax(logp, axis=1)], ref["pred"])
@@ -543,14 +598,15 @@ def fuse(job_dirs: Sequence[Path]) -> dict[str, np.ndarray]:
 def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
                  adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
                  test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
-                 aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None) -> str:
+                 aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None,
+                 propagate: int = 0, members: int = 1) -> str:
     """The docs/results.md section a run writes: one per split (held-out participants other than
     :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
     the ablation rows ``_ablation``, for runs that keep the files' last segments ``_keep-trailing``
     for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``) and for
-    self-training options other than the defaults (``_self-train-k0.8-e8``), so runs never overwrite
-    each other's tables."""
+    self-training options other than the defaults (``_self-train-k0.8-e8``), for smoothed answers
+    (``_propagate-k5``) and for ensembles (``_members-3``), so runs never overwrite each other's tables."""
     from .protocol import ABLATION_ROWS
 
     users = sorted(str(u).lstrip("Uu") for u in holdout_users)
@@ -565,7 +621,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
     return (name + ("" if adapt == "none" else f"_{adapt}") + ("" if training == "plain" else f"_{training}")
             + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else "")
             + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels))
-            + _self_train_tag(self_train))
+            + _self_train_tag(self_train) + (f"_propagate-k{propagate}" if propagate else "")
+            + (f"_members-{members}" if members > 1 else ""))
 
 
 def _self_train_tag(self_train: dict[str, Any] | None) -> str:
@@ -603,7 +660,7 @@ def _pct(v, s=None) -> str:
 
 def markdown(res: dict[str, Any]) -> str:
     """The report: one row per method and participant group, one column per test distance."""
-    from ..train.adapt import SELF_TRAIN_KEEP, SNR_REFERENCE_QUANTILE
+    from ..train.adapt import PROPAGATE_ALPHA, SELF_TRAIN_KEEP, SNR_REFERENCE_QUANTILE
 
     L = []
     if res.get("command"):
@@ -653,7 +710,17 @@ def markdown(res: dict[str, Any]) -> str:
               + (" Co-training (`adapt=\"co-pooled\"`): for the aligned methods, the pseudo-labels come from the "
                  "product of the model's probabilities and the baseline's saved answers of the same seed (the raw "
                  "view as the teacher); the fine-tuned copy still answers alone. The baseline self-trains on its "
-                 "own answers." if res["adapt"] == "co-pooled" else ""), ""]
+                 "own answers." if res["adapt"] == "co-pooled" else "")
+              + (f" Neighbourhood smoothing (`propagate_k={res['propagate']}`, `waveman.train.adapt.propagate`): "
+                 "every method's answers, the baseline's included, are then smoothed within each session: the "
+                 f"log-probabilities of a row are mixed with the mean of those of its {res['propagate']} nearest rows "
+                 f"(cosine similarity of the centred inputs) with weight {PROPAGATE_ALPHA:g}."
+                 if res.get("propagate") else ""), ""]
+    if res.get("members", 1) > 1:
+        L += [f"Ensembles (`members={res['members']}`, `waveman.evaluate.crossdistance.answers`): each method's answer "
+              f"for seed s is the mean of the probabilities of {res['members']} models trained alike with the seeds "
+              f"s, s + {MEMBER_SEED_STRIDE}, ...; a co-trained member learns from the baseline's member of the same "
+              "seed.", ""]
     if res.get("skipped_files"):
         L += [f"Reader: {w}" for w in res["skipped_files"]] + [""]
     fused = {f"{k} (late fusion)": v for k, v in res.get("fusion", {}).items()}

@@ -32,6 +32,11 @@ decision boundaries to the session. None uses a label of the session it adapts t
    rows (the *teacher*: another view of the same recordings, e.g. the raw pipeline beside the
    aligned one). Where the two views err differently the product labels better than either, and
    the fine-tuned copy, which still answers alone, learns from those labels.
+5. **Neighbourhood smoothing** (``TrainConfig.propagate_k``, with any of the modes above;
+   :func:`propagate`): the answers of each session are smoothed over the session's nearest
+   neighbours in input space, one step of label propagation. A session holds dozens of
+   repetitions of every gesture by one person at one place; a repetition that the model gets
+   wrong usually has right-answered repetitions of the same gesture next to it.
 
 Before any of them, a model whose features hold the SNR-time channel with
 ``FeatureConfig.snr_reference = "session"`` has that channel referenced to its session
@@ -42,7 +47,7 @@ carries the reflectivity of what moves, but its level is set by the session's li
 Assumption: the rows of a session cover the gestures about evenly (in mHomeGes every person
 recorded every gesture at every distance). On a session of one gesture, centring would remove
 the gesture itself, and the balanced assignment would spread it over every class. A deployment
-would keep a running mean per user and place instead. All three steps are transductive: a session
+would keep a running mean per user and place instead. Every step is transductive: a session
 is answered after all of its recordings are in.
 """
 
@@ -278,3 +283,45 @@ def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x
         cur = fine_tune(model, np.concatenate(xs), np.concatenate(ys), lr=lr, batch_size=batch_size,
                         label_smoothing=label_smoothing, epochs=epochs, seed=seed + r, device=device)
     return cur
+
+
+#: :func:`propagate`: the weight of the neighbours' answers (``TrainConfig.propagate_alpha``).
+PROPAGATE_ALPHA = 0.3
+
+
+def propagate(prob: np.ndarray, x: np.ndarray, sessions: np.ndarray, k: int,
+              alpha: float = PROPAGATE_ALPHA) -> np.ndarray:
+    """``prob`` (N, K) smoothed within each session over its ``k`` nearest neighbours (step 5 of the
+    module docstring): one step of label propagation (Zhou et al., "Learning with local and global
+    consistency", NIPS 2003) on the k-nearest-neighbour graph,
+
+        log q_i = (1 - alpha) log p_i + alpha / k * sum_{j in N_k(i)} log p_j,   q_i renormalised,
+
+    where N_k(i) are the other rows of i's session whose inputs ``x`` (N, ...), less the session's
+    mean input, have the largest cosine similarity with row i's. A session of fewer than ``k + 1``
+    rows uses all its other rows; a session of one row keeps its answer. Returns a new (N, K) float32
+    array whose rows sum to 1."""
+    prob = np.asarray(prob, np.float64)
+    if not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
+        raise ValueError(f"propagate: k must be an integer >= 1, got {k!r}")
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"propagate: alpha must be in (0, 1), got {alpha}")
+    if len(x) != len(prob) or len(sessions) != len(prob):
+        raise ValueError(f"propagate: {len(prob)} answers, {len(x)} inputs and {len(sessions)} sessions")
+    logp = np.log(np.clip(prob, 1e-6, None))
+    out = logp.copy()
+    sessions = np.asarray(sessions, dtype=object)
+    for s in np.unique(sessions):
+        rows = np.flatnonzero(sessions == s)
+        if rows.size < 2:
+            continue
+        f = np.asarray(x[rows], np.float64).reshape(rows.size, -1)
+        f = f - f.mean(0)
+        f /= np.linalg.norm(f, axis=1, keepdims=True) + 1e-12
+        sim = f @ f.T
+        np.fill_diagonal(sim, -np.inf)
+        kk = min(k, rows.size - 1)
+        nb = np.argsort(-sim, axis=1, kind="stable")[:, :kk]
+        out[rows] = (1.0 - alpha) * logp[rows] + alpha * logp[rows][nb].mean(1)
+    q = np.exp(out - out.max(1, keepdims=True))
+    return (q / q.sum(1, keepdims=True)).astype(np.float32)

@@ -29,9 +29,9 @@ import torch.nn.functional as F
 from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
-from .adapt import (ADAPT_MODES, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP, SELF_TRAIN_LR_SCALE,
-                    SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, reference_snr, self_train, self_train_pooled,
-                    session_ids, session_means, session_seed)
+from .adapt import (ADAPT_MODES, PROPAGATE_ALPHA, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP,
+                    SELF_TRAIN_LR_SCALE, SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, propagate, reference_snr,
+                    self_train, self_train_pooled, session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
@@ -86,6 +86,11 @@ class TrainConfig:
     #: Left out of ``to_dict`` at their defaults.
     self_train_keep: float = SELF_TRAIN_KEEP
     self_train_epochs: int = SELF_TRAIN_EPOCHS
+    #: With an ``adapt`` other than ``"none"``: the answers of each test session smoothed over its
+    #: ``propagate_k`` nearest neighbours with weight ``propagate_alpha``
+    #: (:func:`waveman.train.adapt.propagate`); 0 = off. Left out of ``to_dict`` at their defaults.
+    propagate_k: int = 0
+    propagate_alpha: float = PROPAGATE_ALPHA
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -113,6 +118,13 @@ class TrainConfig:
         if not isinstance(self.self_train_epochs, int) or isinstance(self.self_train_epochs, bool) \
                 or self.self_train_epochs < 1:
             raise ConfigError(f"train.self_train_epochs: must be an integer >= 1, got {self.self_train_epochs!r}")
+        if not isinstance(self.propagate_k, int) or isinstance(self.propagate_k, bool) or self.propagate_k < 0:
+            raise ConfigError(f"train.propagate_k: must be an integer >= 0, got {self.propagate_k!r}")
+        if self.propagate_k and self.adapt == "none":
+            raise ConfigError("train.propagate_k: smooths the answers within each test session; it needs an adapt "
+                              f"mode ({' | '.join(m for m in ADAPT_MODES if m != 'none')}), not adapt='none'")
+        if not 0.0 < self.propagate_alpha < 1.0:
+            raise ConfigError(f"train.propagate_alpha: must be in (0, 1), got {self.propagate_alpha}")
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -130,7 +142,8 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = to_dict(self)
         for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none"),
-                           ("self_train_keep", SELF_TRAIN_KEEP), ("self_train_epochs", SELF_TRAIN_EPOCHS)):
+                           ("self_train_keep", SELF_TRAIN_KEEP), ("self_train_epochs", SELF_TRAIN_EPOCHS),
+                           ("propagate_k", 0), ("propagate_alpha", PROPAGATE_ALPHA)):
             if d[k] == default:
                 del d[k]
         return d
@@ -478,6 +491,8 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
     ``adapt="co-pooled"`` is ``"self-pooled"`` with pseudo-labels from the product of the model's answers
     and ``teacher`` (required): another model's probabilities for the rows ``idx``, columns in the order of
     ``result.classes``; a row the teacher could not use (all zeros) is labelled by the model alone.
+    With ``propagate_k``, the adapted answers of every session are then smoothed over the session's
+    nearest neighbours (:func:`~waveman.train.adapt.propagate`, on the centred inputs the model read).
     """
     fs = data if isinstance(data, FeatureSet) else extract_features(data, result.spec)
     if x is None:  # fit passes inputs it has referenced already
@@ -523,6 +538,8 @@ def evaluate(result: TrainResult, data, idx, *, x: np.ndarray | None = None, dev
             else:
                 m = adapt_batchnorm(result.model, xs[rows], device=dev)
             prob[rows] = predict_proba(m, xs[rows], device=dev)
+        if cfg.propagate_k and usable.any():
+            prob[usable] = propagate(prob[usable], xs[usable], sess[usable], cfg.propagate_k, cfg.propagate_alpha)
     elif usable.any():
         prob[usable] = predict_proba(result.model, xs[usable], device=dev)
     pred = decide(prob, usable, result.classes, result.config.confidence_threshold)
