@@ -423,7 +423,8 @@ def test_ensemble_members_train_with_their_own_seeds_and_teachers(small_folder, 
         for name in (f"{method}__s0__fixed", f"{method}__s0-m1__fixed"):
             with np.load(out / "jobs" / name / "predictions.npz") as z:
                 probs.append(z["prob"])
-                index, true, usable, classes, train_idx = (z[k] for k in ("index", "true", "usable", "classes", "train_idx"))
+                index, true, usable, classes, train_idx = (
+                    z[k] for k in ("index", "true", "usable", "classes", "train_idx"))
         pred = np.where(usable, classes[np.mean(probs, 0).argmax(1)], "none")
         meta = open_dataset(res["dataset"]["path"]).meta
         want = cd.score(meta, {"index": index, "true": true, "pred": pred}, train_idx, [1.2], [3.0])

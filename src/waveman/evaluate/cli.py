@@ -125,6 +125,7 @@ def _cross_distance(args) -> int:
                    training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing,
                    aligned_channels=args.aligned_channels,
                    self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
-                   propagate=args.propagate, members=args.members, workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
+                   propagate=args.propagate, members=args.members,
+                   workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -426,24 +426,24 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 fold_name = "lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed"
                 jds = [out / "jobs" / f"{method}__s{seed}{_member_tag(k)}__{fold_name}" for k in range(members)]
                 saved.setdefault((method, seed), []).append((jds, tr, f_train, f_test))
+                common = {"spec": spec.key(), "preset": preset, "epochs": epochs,
+                          "enhancer_iterations": enhancer_iterations, "dataset": results["dataset"]["sha256"],
+                          "holdout_users": results["holdout_users"]}
+                opts = options[method]
+                if opts:  # plain jobs keep their old settings (and stay valid)
+                    common["train"] = opts
+                if switches:
+                    common["variant"] = switches
+                co = opts.get("adapt") == "co-pooled"
                 for k, jd in enumerate(jds):
-                    want = {"spec": spec.key(), "preset": preset, "epochs": epochs,
-                            "enhancer_iterations": enhancer_iterations, "dataset": results["dataset"]["sha256"],
-                            "holdout_users": results["holdout_users"]}
-                    opts = options[method]
-                    if opts:  # plain jobs keep their old settings (and stay valid)
-                        want["train"] = opts
-                    if switches:
-                        want["variant"] = switches
-                    co = opts.get("adapt") == "co-pooled"
-                    if co:
-                        want["teacher"] = f"baseline__s{seed}{_member_tag(k)}"
+                    want = {**common, "teacher": f"baseline__s{seed}{_member_tag(k)}"} if co else common
                     rfile = jd / "result.json"
                     if rfile.exists() and json.loads(rfile.read_text()).get("settings") == want:
                         continue  # finished with these settings; otherwise made with other ones: redo
+                    teacher = str(saved[("baseline", seed)][fold][0][k]) if co else None
                     todo.append({"method": method, "seed": member_seed(seed, k), "dir": str(jd),
                                  "train_distances": f_train, "test_distances": f_test, "settings": want,
-                                 "options": opts, "teacher": str(saved[("baseline", seed)][fold][0][k]) if co else None})
+                                 "options": opts, "teacher": teacher})
     ctx = {"dataset": str(path), "features": str(out / "features"), "aligned_channels": aligned_channels,
            "holdout_users": list(holdout_users), "preset": preset, "epochs": epochs,
            "enhancer_iterations": enhancer_iterations, "labels": sorted(known), "num_threads": num_threads}

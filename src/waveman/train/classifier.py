@@ -30,8 +30,8 @@ from ..configio import ConfigError, from_dict, to_dict
 from ..labels import GESTURES, NONE
 from ..models.registry import create, list_models
 from .adapt import (ADAPT_MODES, PROPAGATE_ALPHA, SELF_TRAIN_ANCHORS, SELF_TRAIN_EPOCHS, SELF_TRAIN_KEEP,
-                    SELF_TRAIN_LR_SCALE, SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, propagate, reference_snr,
-                    self_train, self_train_pooled, session_ids, session_means, session_seed)
+                    SELF_TRAIN_LR_SCALE, SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions, propagate,
+                    reference_snr, self_train, self_train_pooled, session_ids, session_means, session_seed)
 from .augment import make_augmenter
 from .data import METHOD_SPECS, FeatureSet, extract_features, is_reject, method_spec
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer
