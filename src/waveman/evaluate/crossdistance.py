@@ -118,7 +118,7 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     ``baseline`` and the other raw methods self-train pooled). ``self_train``: the TrainConfig
     :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains. ``propagate``: every
     method's answers smoothed over each test session's ``propagate`` nearest neighbours
-    (``TrainConfig.propagate_k``, the teacher's too), with an ``adapt`` other than ``"none"``."""
+    (``TrainConfig.propagate_k``, the teacher's too); it needs an ``adapt`` other than ``"none"``."""
     from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
@@ -138,9 +138,7 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
         if adapt not in SELF_TRAINING_MODES:
             raise ValueError(f"self-training options go with --adapt {' | '.join(SELF_TRAINING_MODES)}, not {adapt!r}")
         opts.update(self_train)
-    if propagate:
-        if adapt == "none":
-            raise ValueError("--propagate smooths the answers within each test session: it needs an --adapt mode")
+    if propagate:  # TrainConfig rejects it without an adapt mode
         opts["propagate_k"] = propagate
     return opts
 
