@@ -219,6 +219,26 @@ def test_augmented_training_is_recorded_and_plain_is_the_default(small_folder, t
     assert "Training options" not in (out / "report.md").read_text()
 
 
+def test_a_dropout_range_reaches_the_augmented_methods_only_and_names_the_section(small_folder, tmp_path, monkeypatch):
+    seen = _record_fit(monkeypatch)
+    from waveman.configio import ConfigError
+    _rejected_before_any_work(small_folder, tmp_path, seen, "augment|keep", (
+        ({"augment_keep": [0.1, 1.0]}, ValueError),  # plain training has no dropout
+        ({"training": "augmented", "augment_keep": [0.1]}, ValueError),
+        ({"training": "augmented", "augment_keep": [0.5, 0.2]}, ConfigError)))
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
+                            holdout_users=["810"], training="augmented", augment_keep=[0.1, 1.0], docs=docs, **FAST)
+    assert seen["baseline"] is None  # the raw pipeline still trains plainly
+    want = {**cd.MHOMEGES_TRAIN["ours"]["augment"], "keep": [0.1, 1.0]}
+    assert seen["ours"].augment == want and cd.MHOMEGES_TRAIN["ours"]["augment"]["keep"] == [0.4, 1.0]
+    assert json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())["settings"]["train"] \
+        == {"augment": want}
+    assert res["augment_keep"] == [0.1, 1.0]
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_augmented_keep-trailing_dropout-0.1-1 -->" \
+        in docs.read_text()
+
+
 # -- session adaptation ---------------------------------------------------------------------------
 
 def test_sessions_are_participant_and_distance():

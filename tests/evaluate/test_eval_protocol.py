@@ -121,3 +121,50 @@ def test_report_means_and_stds_over_seeds():
     assert [r["row"] for r in out["tables"]["ablation"]] == ["Full Ours (A+E+Attn)"]
     md = report.markdown(out)
     assert "70.00 ± 10.00 (99.05)" in md  # ours, P2 beside the paper's Table I value
+
+
+def test_pool_workers_end_when_the_sweep_is_killed(tmp_path):
+    """A sweep killed outright (SIGKILL, no Ctrl-C to reach its workers) leaves no worker training on:
+    each spawned worker sees that its parent is gone and exits within a few seconds."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    (tmp_path / "slowjob.py").write_text(
+        "import os, time\n"
+        "def job(j, ctx):\n"
+        "    open(os.path.join(ctx['dir'], f'pid{j}'), 'w').write(str(os.getpid()))\n"
+        "    time.sleep(120)\n")
+    sweep = subprocess.Popen([sys.executable, "-c", (
+        "import sys; sys.path.insert(0, sys.argv[1])\n"
+        "import slowjob\n"
+        "from waveman.evaluate.protocol import run_local\n"
+        "if __name__ == '__main__':\n"
+        "    run_local([0, 1], {'dir': sys.argv[1]}, 2, print, fn=slowjob.job)\n"), str(tmp_path)])
+    try:
+        files = [tmp_path / "pid0", tmp_path / "pid1"]
+        t0 = time.monotonic()
+        while not all(f.exists() and f.read_text() for f in files):
+            assert time.monotonic() - t0 < 60, "the workers never started"
+            time.sleep(0.2)
+        pids = [int(f.read_text()) for f in files]
+    finally:
+        sweep.send_signal(signal.SIGKILL)
+        sweep.wait()
+
+    def running(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")  # a zombie has exited
+        except FileNotFoundError:
+            return False
+
+    t0 = time.monotonic()
+    while any(running(p) for p in pids) and time.monotonic() - t0 < 15:
+        time.sleep(0.2)
+    left = [p for p in pids if running(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"workers {left} outlived the sweep"

@@ -40,7 +40,7 @@ def register(subparsers) -> None:
     cp.add_argument("--docs", default=None, help="also write this Markdown page (docs/results.md section)")
     cp.set_defaults(func=_cross_position)
 
-    from .crossdistance import ALIGNED_CHANNELS, TEST_DISTANCES, TRAIN_DISTANCES
+    from .crossdistance import ALIGNED_CHANNELS, MHOMEGES_TRAIN, TEST_DISTANCES, TRAIN_DISTANCES
 
     cd = sub.add_parser("cross-distance", help="train at near distances, test at far ones (mHomeGes recordings)")
     cd.add_argument("--train-data", required=True, help="mHomeGes folder holding longGes_<d>m/<user>/...")
@@ -68,6 +68,10 @@ def register(subparsers) -> None:
     cd.add_argument("--training", choices=("plain", "augmented"), default="plain",
                     help="augmented: train 'ours' with the spectrogram augmentations of "
                          "waveman.evaluate.crossdistance.MHOMEGES_TRAIN")
+    cd.add_argument("--augment-keep", type=_floats, default=None, metavar="LOW,HIGH",
+                    help="with --training augmented: the range of the point-dropout keep probability (default "
+                         + ",".join(f"{v:g}" for v in MHOMEGES_TRAIN["ours"]["augment"]["keep"])
+                         + ", waveman.evaluate.crossdistance.MHOMEGES_TRAIN)")
     cd.add_argument("--adapt", choices=("none", "session", "self", "self-pooled", "co-pooled"), default="none",
                     help="session: test with unsupervised per-session adaptation (session centring + AdaBN, "
                          "waveman.train.adapt); self: the same plus self-training on each session's balanced, "
@@ -125,7 +129,7 @@ def _cross_distance(args) -> int:
                    training=args.training, adapt=args.adapt, keep_trailing=args.keep_trailing,
                    aligned_channels=args.aligned_channels,
                    self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
-                   propagate=args.propagate, members=args.members,
+                   propagate=args.propagate, members=args.members, augment_keep=args.augment_keep,
                    workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

@@ -107,7 +107,8 @@ def is_aligned(method: str) -> bool:
 
 
 def train_options(method: str, training: str = "plain", adapt: str = "none",
-                  self_train: dict[str, Any] | None = None, propagate: int = 0) -> dict[str, Any]:
+                  self_train: dict[str, Any] | None = None, propagate: int = 0,
+                  augment_keep: Sequence[float] | None = None) -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
 
     ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
@@ -118,7 +119,10 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     ``baseline`` and the other raw methods self-train pooled). ``self_train``: the TrainConfig
     :data:`SELF_TRAIN_OPTIONS` for every method, with an ``adapt`` that self-trains. ``propagate``: every
     method's answers smoothed over each test session's ``propagate`` nearest neighbours
-    (``TrainConfig.propagate_k``, the teacher's too); it needs an ``adapt`` other than ``"none"``."""
+    (``TrainConfig.propagate_k``, the teacher's too); it needs an ``adapt`` other than ``"none"``.
+    ``augment_keep`` (low, high): with ``training="augmented"``, the range of the point-dropout keep
+    probability of the augmented methods instead of :data:`MHOMEGES_TRAIN`'s (how sparse a cloud
+    the training shows, :class:`waveman.train.augment.AugmentConfig`)."""
     from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
@@ -127,6 +131,13 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     if adapt not in ADAPT_MODES:
         raise ValueError(f"adapt: {adapt!r} is not one of {list(ADAPT_MODES)}")
     opts = dict(MHOMEGES_TRAIN.get(base, {})) if training == "augmented" else {}
+    if augment_keep is not None:
+        if training != "augmented":
+            raise ValueError(f"augment_keep goes with training='augmented', not {training!r}")
+        if len(augment_keep) != 2:
+            raise ValueError(f"augment_keep: need (low, high), got {list(augment_keep)}")
+        if "augment" in opts:  # the raw methods train plainly
+            opts["augment"] = {**opts["augment"], "keep": [float(v) for v in augment_keep]}
     if adapt == "co-pooled":  # the raw pipeline is the teacher: it self-trains on its own answers
         opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
     elif adapt != "none":
@@ -322,7 +333,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    training: str = "plain", adapt: str = "none", keep_trailing: bool = False,
                    aligned_channels: Sequence[str] = ALIGNED_CHANNELS,
                    self_train: dict[str, Any] | None = None, workers: int = 1, propagate: int = 0,
-                   members: int = 1) -> dict[str, Any]:
+                   members: int = 1, augment_keep: Sequence[float] | None = None) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -332,7 +343,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     default, :mod:`waveman.io.mhomeges`). ``aligned_channels``: the aligned methods' spectrogram
     channels (:func:`mhomeges_spec`). ``self_train``: options of the self-training
     (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``propagate``: the
-    neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off). ``members``:
+    neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off).
+    ``augment_keep``: the point-dropout range of the augmented training (:func:`train_options`). ``members``:
     models per method and seed, answering as an ensemble (module docstring). ``workers``:
     jobs trained at once, in a process pool (:func:`fit_job`; each with ``num_threads`` threads);
     the co-trained jobs start once every teacher is saved. The results do not depend on it."""
@@ -349,9 +361,12 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if not isinstance(members, int) or isinstance(members, bool) or members < 1:
         raise ValueError(f"members: must be an integer >= 1, got {members!r}")
     self_train = {k: v for k, v in (self_train or {}).items() if v is not None}
-    options = {m: train_options(m, training, adapt, self_train, propagate) for m in methods}  # bad options fail here
-    if self_train or propagate:
-        train_config(variant(methods[0])[0], preset, epochs, 0, options[methods[0]])  # a bad value: ConfigError
+    augment_keep = None if augment_keep is None else [float(v) for v in augment_keep]
+    options = {m: train_options(m, training, adapt, self_train, propagate, augment_keep)
+               for m in methods}  # bad options fail here
+    if self_train or propagate or augment_keep:
+        for m in methods:
+            train_config(variant(m)[0], preset, epochs, 0, options[m])  # a bad value: ConfigError
     aligned_channels = tuple(aligned_channels)
     mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
     if adapt == "co-pooled":
@@ -405,7 +420,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
                                "train_options": options, "keep_trailing": bool(keep_trailing),
                                "aligned_channels": list(aligned_channels), "self_train": self_train,
-                               "propagate": int(propagate), "members": members}
+                               "propagate": int(propagate), "members": members, "augment_keep": augment_keep}
     from .report import machine
 
     results["machine"] = machine()
@@ -484,7 +499,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (out / "report.md").write_text("# Cross-distance evaluation (mHomeGes)\n\n" + markdown(results))
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
-                               test_distances, keep_trailing, aligned_channels, self_train, propagate, members)
+                               test_distances, keep_trailing, aligned_channels, self_train, propagate, members,
+                               augment_keep)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -597,14 +613,16 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
                  adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
                  test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
                  aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None,
-                 propagate: int = 0, members: int = 1) -> str:
+                 propagate: int = 0, members: int = 1, augment_keep: Sequence[float] | None = None) -> str:
     """The docs/results.md section a run writes: one per split (held-out participants other than
     :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
     the ablation rows ``_ablation``, for runs that keep the files' last segments ``_keep-trailing``
     for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``) and for
     self-training options other than the defaults (``_self-train-k0.8-e8``), for smoothed answers
-    (``_propagate-k5``) and for ensembles (``_members-3``), so runs never overwrite each other's tables."""
+    (``_propagate-k5``), for ensembles (``_members-3``) and for a point-dropout range of the augmented
+    training other than :data:`MHOMEGES_TRAIN`'s (``_dropout-0.1-1``), so runs never overwrite each
+    other's tables."""
     from .protocol import ABLATION_ROWS
 
     users = sorted(str(u).lstrip("Uu") for u in holdout_users)
@@ -620,7 +638,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
             + ("_ablation" if ablation & set(methods) else "") + ("_keep-trailing" if keep_trailing else "")
             + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels))
             + _self_train_tag(self_train) + (f"_propagate-k{propagate}" if propagate else "")
-            + (f"_members-{members}" if members > 1 else ""))
+            + (f"_members-{members}" if members > 1 else "")
+            + ("" if augment_keep is None else "_dropout-" + "-".join(f"{v:g}" for v in augment_keep)))
 
 
 def _self_train_tag(self_train: dict[str, Any] | None) -> str:

@@ -410,10 +410,29 @@ def run_local(jobs: Sequence, ctx, workers: int | None, done: Callable, fn: Call
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=exit_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         futs = [pool.submit(fn, j, ctx) for j in jobs]
         for f in as_completed(futs):
             done(f.result())
+
+
+#: How often a pool worker checks that the process that started it is still there [s].
+PARENT_CHECK_S = 1.0
+
+
+def exit_with_parent(parent_pid: int, period_s: float = PARENT_CHECK_S) -> None:
+    """Pool-worker initializer: a daemon thread ends the worker once ``parent_pid`` is no longer its
+    parent (the sweep was killed), so no orphan goes on training into a job folder that a rerun
+    may be writing. An unfinished job leaves no ``result.json`` and is redone on resume."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def connect_ray(address: str | None, num_cpus: int | None = None):
