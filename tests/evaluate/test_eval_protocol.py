@@ -1,6 +1,7 @@
 """The cross-position protocol's job list, splits and scoring (no training)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,6 +124,7 @@ def test_report_means_and_stds_over_seeds():
     assert "70.00 ± 10.00 (99.05)" in md  # ours, P2 beside the paper's Table I value
 
 
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the workers' state from /proc")
 def test_pool_workers_end_when_the_sweep_is_killed(tmp_path):
     """A sweep killed outright (SIGKILL, no Ctrl-C to reach its workers) leaves no worker training on:
     each spawned worker sees that its parent is gone and exits within a few seconds."""
