@@ -30,7 +30,7 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
 ``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
-options given), ``propagate`` and ``members``. Accuracies are fractions in [0, 1].
+options given), ``propagate``, ``members`` and ``augment_keep``. Accuracies are fractions in [0, 1].
 
 ``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
 "Simple and scalable predictive uncertainty estimation using deep ensembles", NeurIPS 2017): the
@@ -137,7 +137,7 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
         if len(augment_keep) != 2:
             raise ValueError(f"augment_keep: need (low, high), got {list(augment_keep)}")
         if "augment" in opts:  # the raw methods train plainly
-            opts["augment"] = {**opts["augment"], "keep": [float(v) for v in augment_keep]}
+            opts["augment"] = {**opts["augment"], "keep": list(augment_keep)}
     if adapt == "co-pooled":  # the raw pipeline is the teacher: it self-trains on its own answers
         opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
     elif adapt != "none":
