@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import waveman.train.classifier as classifier
+from waveman.evaluate import brightness as br
 from waveman.evaluate import crossdistance as cd
 from waveman.evaluate.crossdistance import cross_distance
 from waveman.io.dataset import open_dataset
@@ -239,6 +240,56 @@ def test_a_dropout_range_reaches_the_augmented_methods_only_and_names_the_sectio
         in docs.read_text()
 
 
+
+def test_a_brightness_split_rescores_the_saved_answers_without_training(small_folder, tmp_path, monkeypatch):
+    seen = _record_fit(monkeypatch)
+    _rejected_before_any_work(small_folder, tmp_path, seen, "brightness split", (
+        ({"brightness_split": ["push"]}, ValueError), ({"brightness_split": ["push", "push"]}, ValueError),
+        ({"brightness_split": ["push", "clap"]}, ValueError)))  # clap is not trained
+    run = dict(train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], **FAST)
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    plain = cd.cross_distance(small_folder, small_folder, out, **run)
+    seen.clear()
+    import waveman.train.adapt as adapt
+    monkeypatch.setattr(adapt, "SPLIT_MIN_ROWS", 2)  # the fixture's sessions hold 3 instances of each gesture
+    res = cd.cross_distance(small_folder, small_folder, out, brightness_split=["down", "push"], docs=docs, **run)
+    assert not seen  # the saved jobs are rescored, none is retrained
+    ds = open_dataset(res["dataset"]["path"])
+    bright = br.brightness(ds)
+    assert np.isfinite(bright).all() and len(list((out / "features").glob("brightness-*.npy"))) == 1
+    np.testing.assert_allclose(bright[0], np.mean(np.concatenate([f.snr for f in ds[0].frames])), rtol=1e-6)
+    order = res["brightness_split"]
+    # the fixture trains on 2 instances of each gesture, too few to compare (brightness_order's min_each=3)
+    assert order == {"pair": ["down", "push"], "training_sessions": 0, "brighter_in": 0, "d_min": None,
+                     "d_median": None} and plain["brightness_split"] is None
+    sess = cd.sessions(ds.meta)
+    moved = 0
+    for name in ("baseline", "ours"):
+        a = cd.answers(out / "jobs" / f"{name}__s0__fixed")
+        split = br.split_answers(a, bright, sess, ["down", "push"])
+        moved += int(np.abs(split["prob"] - a["prob"]).max() > 1e-3)
+        np.testing.assert_allclose(split["prob"].sum(1)[a["usable"]], 1.0, atol=1e-5)
+        want = cd.score(ds.meta, split, a["train_idx"], [1.2], [3.0])
+        assert res["methods"][name]["test_mean"] == pytest.approx(want["test_mean"])
+    assert moved  # the split did re-weight answers
+    fused = cd.fuse([out / "jobs" / "ours__s0__fixed", out / "jobs" / "baseline__s0__fixed"])
+    want = cd.score(ds.meta, br.split_answers(fused, bright, sess, ["down", "push"]), a["train_idx"], [1.2], [3.0])
+    assert res["fusion"]["ours+baseline"]["test_mean"] == pytest.approx(want["test_mean"])
+    assert "Brightness split" in (out / "report.md").read_text()
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing_split-down-push -->" in docs.read_text()
+
+
+
+def test_brightness_order_compares_the_pair_within_each_training_session():
+    g = np.array(["lift"] * 4 + ["up"] * 4 + ["lift"] * 4 + ["up"] * 4 + ["lift"] * 2 + ["up"] * 2, dtype=object)
+    meta = {"gesture": g, "participant": np.array(["U1"] * 8 + ["U2"] * 8 + ["U3"] * 4, dtype=object),
+            "distance_m": np.full(len(g), 1.2)}
+    b = np.array([11, 12, 11, 12, 1, 2, 1, 2] + [20, 21, 20, 21, 25, 26, 25, 26] + [0, 0, 9, 9], float)
+    b[8:16] += 100  # another level in the second session: only the difference within a session counts
+    o = br.brightness_order(g, cd.sessions(meta), b, np.arange(len(g)), ["lift", "up"])
+    assert o["training_sessions"] == 2 and o["brighter_in"] == 1  # U3 has too few of each
+    assert o["d_min"] == pytest.approx(-10.0) and o["d_median"] == pytest.approx(5.0)  # +10 / 0.5, -5 / 0.5
+
 # -- session adaptation ---------------------------------------------------------------------------
 
 def test_sessions_are_participant_and_distance():
@@ -283,6 +334,51 @@ def _rejected_before_any_work(folder, tmp_path, seen, match, cases):
             cd.cross_distance(folder, folder, tmp_path / "bad", train_distances=[1.2], test_distances=[3.0],
                               **bad, **FAST)
     assert not seen and not (tmp_path / "bad").exists()
+
+
+def test_unlabelled_distances_join_the_pooled_adaptation_and_no_score(small_folder, tmp_path, monkeypatch):
+    # two full sessions at 2.1 m: a session of one instance per gesture keeps no pseudo-label
+    folder = _folder(tmp_path / "mh", [("2.1", u, g, src) for u in ("806", "810") for g, src in
+                                       (("push", PUSH), ("down", DOWN))])
+    for p in small_folder.rglob("*.csv.gz"):  # the small folder's 1.2 m and 3 m files beside them
+        dst = folder / p.relative_to(small_folder)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(p, dst)
+    seen = _record_fit(monkeypatch)
+    _rejected_before_any_work(folder, tmp_path, seen, "unlabelled", (
+        ({"unlabelled_distances": [2.1]}, ValueError),  # nothing pools the test rows
+        ({"adapt": "session", "unlabelled_distances": [2.1]}, ValueError),
+        ({"adapt": "self-pooled", "unlabelled_distances": [3.0]}, ValueError),  # a test distance
+        ({"adapt": "self-pooled", "unlabelled_distances": [2.4]}, ValueError)))  # not recorded
+    run = dict(train_distances=[1.2], test_distances=[3.0], holdout_users=["810"], adapt="self-pooled", **FAST)
+    out, docs = tmp_path / "cd", tmp_path / "results.md"
+    res = cd.cross_distance(folder, folder, out, unlabelled_distances=[2.1], docs=docs, **run)
+    plain = cd.cross_distance(folder, folder, tmp_path / "plain", **run)
+    meta = open_dataset(res["dataset"]["path"]).meta
+    d = np.asarray(meta["distance_m"], float)
+    for method in ("baseline", "ours"):
+        with np.load(out / "jobs" / f"{method}__s0__fixed" / "predictions.npz") as z:
+            idx, ok, tr = z["index"], z["true"] == z["pred"], z["train_idx"]
+            prob = dict(zip(idx, z["prob"]))
+        assert set(d[tr]) == {1.2} and np.isclose(d[idx], 2.1).sum() == np.isclose(d, 2.1).sum() > 0
+        m = res["methods"][method]
+        far = np.isclose(d[idx], 3.0)
+        assert m["test_mean"] == pytest.approx(ok[far].mean()) and m["num"] == far.sum()
+        assert m["unlabelled"]["num"] == np.isclose(d[idx], 2.1).sum() and set(m["unlabelled"]["per_distance"]) == {"2.1"}
+        assert m["unlabelled"]["test_mean"] == pytest.approx(ok[~far & np.isclose(d[idx], 2.1)].mean())
+        assert "unlabelled" not in plain["methods"][method]
+        # the pool is what the fine-tuned copy learns from: the far answers differ from those of the run without it
+        pmeta = open_dataset(plain["dataset"]["path"]).meta
+        with np.load(tmp_path / "plain" / "jobs" / f"{method}__s0__fixed" / "predictions.npz") as z:
+            key = lambda m, i: (m["participant"][i], m["gesture"][i], m["repetition"][i])
+            before = {key(pmeta, i): p for i, p in zip(z["index"], z["prob"])}
+        pairs = [(prob[i], before[key(meta, i)]) for i in idx[far]]
+        assert len(pairs) == far.sum() and not all(np.allclose(a, b) for a, b in pairs)
+        assert json.loads((out / "jobs" / f"{method}__s0__fixed" / "result.json").read_text())["settings"][
+            "unlabelled_distances"] == [2.1]
+    assert res["unlabelled_distances"] == [2.1]
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_self-pooled_keep-trailing_unlabelled2.1m -->" \
+        in docs.read_text()
 
 
 def test_self_training_options_reach_every_method_and_name_the_section(small_folder, tmp_path, monkeypatch):
@@ -502,11 +598,10 @@ def test_a_process_pool_gives_the_same_answers_and_trains_the_teachers_first(sma
                 np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}: {k}")
     for m in ("baseline", "ours"):
         assert one["methods"][m]["test_mean"] == two["methods"][m]["test_mean"]
-    # the co-trained jobs started after the teachers of their seed were saved
+    # each co-trained job was saved after the teacher of its seed (fit_job reads the teacher's answers)
     saved = {n: (tmp_path / "two" / "jobs" / n / "result.json").stat().st_mtime_ns
              for n in ("baseline__s0__fixed", "baseline__s1__fixed", "ours__s0__fixed", "ours__s1__fixed")}
-    assert max(saved["baseline__s0__fixed"], saved["baseline__s1__fixed"]) < min(saved["ours__s0__fixed"],
-                                                                                   saved["ours__s1__fixed"])
+    assert saved["baseline__s0__fixed"] < saved["ours__s0__fixed"] and saved["baseline__s1__fixed"] < saved["ours__s1__fixed"]
 
 
 def test_aligned_channels_reach_the_features_and_name_the_section(small_folder, tmp_path, monkeypatch):

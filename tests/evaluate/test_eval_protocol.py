@@ -170,3 +170,35 @@ def test_pool_workers_end_when_the_sweep_is_killed(tmp_path):
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, f"workers {left} outlived the sweep"
+
+
+def test_a_pooled_job_starts_once_the_jobs_it_needs_are_done_not_after_a_whole_wave(tmp_path, monkeypatch):
+    """Job 2 reads job 1's output: it starts when job 1 is done, while the slow job 0 still runs."""
+    import importlib
+    import json
+
+    (tmp_path / "timedjob.py").write_text(
+        "import json, os, time\n"
+        "def job(j, ctx):\n"
+        "    t0 = time.time()\n"
+        "    if j['reads']:\n"
+        "        assert os.path.exists(os.path.join(ctx['dir'], f\"end{j['reads']}\")), 'started too early'\n"
+        "    time.sleep(j['sleep'])\n"
+        "    open(os.path.join(ctx['dir'], f\"end{j['name']}\"), 'w').write(json.dumps([t0, time.time()]))\n"
+        "    return j['name']\n")
+    monkeypatch.syspath_prepend(str(tmp_path))  # the spawned workers get this path too
+    timedjob = importlib.import_module("timedjob")
+    jobs = [{"name": "0", "sleep": 6.0, "reads": None}, {"name": "1", "sleep": 0.0, "reads": None},
+            {"name": "2", "sleep": 0.0, "reads": "1"}]
+    with pytest.raises(ValueError, match="earlier jobs"):
+        P.run_local(jobs, {"dir": str(tmp_path)}, 2, print, fn=timedjob.job, needs=[[], [2], []])
+    got = []
+    P.run_local(jobs, {"dir": str(tmp_path)}, 2, got.append, fn=timedjob.job, needs=[[], [], [1]])
+    t = {n: json.loads((tmp_path / f"end{n}").read_text()) for n in "012"}
+    assert sorted(got) == ["0", "1", "2"] and got[-1] == "0"
+    assert t["1"][1] <= t["2"][0] < t["0"][1]  # after the job it reads, before the slow one ends
+    for f in tmp_path.glob("end*"):
+        f.unlink()
+    got.clear()
+    P.run_local(jobs, {"dir": str(tmp_path)}, 1, got.append, fn=timedjob.job, needs=[[], [], [1]])
+    assert got == ["0", "1", "2"]  # one worker: in order

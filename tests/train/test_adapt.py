@@ -7,7 +7,8 @@ from torch import nn
 
 from waveman.configio import ConfigError
 from waveman.train.adapt import (adapt_batchnorm, balanced_assignment, centre_sessions, confident_pseudo_labels,
-                                 propagate, self_train, self_train_pooled, session_ids, session_pseudo_labels)
+                                 propagate, self_train, self_train_pooled, session_ids, session_pseudo_labels,
+                                 split_pair)
 from waveman.train.classifier import TrainConfig, evaluate, fit
 from waveman.train.data import FeatureSet
 
@@ -480,3 +481,53 @@ def test_evaluate_smooths_the_adapted_answers_when_asked(features, split, adapte
     xs = centre(features.x[idx], sess[idx], ok)
     np.testing.assert_allclose(b["prob"][ok], propagate(a["prob"][ok], xs[ok], sess[idx][ok], k=4), atol=1e-5)
     assert (b["pred"] != a["pred"]).any()  # some answers change
+
+
+# -- pair split ------------------------------------------------------------------------------------
+
+def _pair_session(rng, n=20, offset=0.0, sep=1.0):
+    """``n`` rows of class 0 (brighter) and ``n`` of class 1 in a 4-class problem, answered by a
+    model that cannot tell the two apart (0.45 / 0.45 with noise) and sure it is neither 2 nor 3."""
+    true = np.repeat([0, 1], n)
+    f = offset + np.where(true == 0, sep, 0.0) + rng.normal(0, 0.2, 2 * n)
+    p = np.full((2 * n, 4), 0.05)
+    p[:, :2] = 0.45 + rng.normal(0, 0.02, (2 * n, 2))
+    return p / p.sum(1, keepdims=True), f, true
+
+
+def test_pair_split_tells_two_confused_gestures_apart_by_their_brightness_in_each_session():
+    rng = np.random.default_rng(0)
+    pa, fa, ta = _pair_session(rng)
+    pb, fb, tb = _pair_session(rng, offset=5.0)  # another session, 5 units brighter throughout
+    p, f, t = np.vstack([pa, pb]), np.concatenate([fa, fb]), np.concatenate([ta, tb])
+    sess = np.array(["a"] * len(ta) + ["b"] * len(tb), dtype=object)
+    assert (p.argmax(1) == t).mean() < 0.75
+    q = split_pair(p, f, sess, upper=0, lower=1)
+    assert (q.argmax(1) == t).mean() == 1.0
+    np.testing.assert_allclose(q.sum(1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(q[:, 2:], p[:, 2:], atol=1e-7)  # the other classes keep their share
+    # one threshold over both sessions would not do: session b's dim rows are brighter than a's bright ones
+    assert fb[tb == 1].min() > fa[ta == 0].max()
+    # the order matters: the wrong way round, every row of the pair is answered wrong
+    assert (split_pair(p, f, sess, upper=1, lower=0).argmax(1) == t).mean() == 0.0
+
+
+def test_pair_split_leaves_sure_answers_small_sessions_and_other_classes_alone():
+    rng = np.random.default_rng(1)
+    p, f, t = _pair_session(rng)
+    sure = np.where(np.arange(4)[None] == t[:, None], 0.97, 0.01)
+    q = split_pair(sure, f, np.zeros(len(t), dtype=object), 0, 1)
+    assert (q.argmax(1) == t).all()  # a feature that agrees keeps sure answers sure
+    other = p.copy()
+    other[:, 2] = 0.9  # answered as class 2: not a row of the pair
+    np.testing.assert_array_equal(split_pair(other, f, np.zeros(len(t), dtype=object), 0, 1),
+                                  other.astype(np.float32))
+    q = split_pair(p, f, np.where(np.arange(len(t)) < 5, "small", "big").astype(object), 0, 1, min_rows=8)
+    np.testing.assert_allclose(q[:5], p[:5], atol=1e-7)
+    g = f.copy()
+    g[3] = np.nan
+    np.testing.assert_allclose(split_pair(p, g, np.zeros(len(t), dtype=object), 0, 1)[3], p[3], atol=1e-7)
+    with pytest.raises(ValueError, match="different"):
+        split_pair(p, f, np.zeros(len(t), dtype=object), 1, 1)
+    with pytest.raises(ValueError, match="features"):
+        split_pair(p, f[:-1], np.zeros(len(t), dtype=object), 0, 1)

@@ -87,6 +87,14 @@ def register(subparsers) -> None:
     cd.add_argument("--propagate", type=int, default=0, metavar="K",
                     help="with an --adapt mode: smooth every method's answers within each test session over its K "
                          "nearest neighbours (waveman.train.adapt.propagate; default 0, off)")
+    cd.add_argument("--unlabelled-distances", type=_floats, default=[], metavar="D,D,...",
+                    help="with --adapt self-pooled or co-pooled: the test folder's recordings at these distances "
+                         "(e.g. 1.8,1.95,2.1,2.25,2.4) join the adaptation pool unlabelled; they are scored on "
+                         "their own, never in the test groups")
+    cd.add_argument("--brightness-split", type=_names, default=None, metavar="BRIGHTER,DIMMER",
+                    help="tell these two gestures apart within each test session by the instances' brightness "
+                         "(e.g. lift,up; waveman.evaluate.brightness), when scoring the saved "
+                         "answers")
     cd.add_argument("--members", type=int, default=1, metavar="M",
                     help="answer each seed with an ensemble of M models per method, the mean of their probabilities "
                          "(seeds s, s+1000, ...; default 1)")
@@ -130,6 +138,7 @@ def _cross_distance(args) -> int:
                    aligned_channels=args.aligned_channels,
                    self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
                    propagate=args.propagate, members=args.members, augment_keep=args.augment_keep,
+                   unlabelled_distances=args.unlabelled_distances, brightness_split=args.brightness_split,
                    workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

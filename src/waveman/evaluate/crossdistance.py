@@ -13,7 +13,14 @@ Splits (fixed, independent of the seed):
   ``holdout_users``, except every 5th repetition;
 - test: the test folder's recordings at ``test_distances`` (grouped into participants seen in
   training and participants never trained on), plus the held-out repetitions at the training
-  distances (``near_heldout``: the same-distance reference).
+  distances (``near_heldout``: the same-distance reference);
+- unlabelled (``unlabelled_distances``, off by default): the test folder's recordings at these
+  distances, every participant and repetition, join the test rows that the pooled adaptation reads
+  (``adapt="self-pooled"`` or ``"co-pooled"``) but are scored in none of the groups above, only in
+  their own (``unlabelled``). Their labels are never read: they are the recordings a radar makes of
+  the same people between the training and the test distances, the intermediate domains of
+  gradual domain adaptation (Kumar et al., "Understanding self-training for gradual domain
+  adaptation", ICML 2020).
 
 ``leave_one_distance_out``: for each distance of ``test_distances``, train on every other
 distance of the train folder and test on that one.
@@ -30,7 +37,8 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
 ``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
-options given), ``propagate``, ``members`` and ``augment_keep``. Accuracies are fractions in [0, 1].
+options given), ``propagate``, ``members``, ``augment_keep`` and ``unlabelled_distances``; a method
+block holds ``unlabelled`` where there are unlabelled rows. Accuracies are fractions in [0, 1].
 
 ``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
 "Simple and scalable predictive uncertainty estimation using deep ensembles", NeurIPS 2017): the
@@ -241,8 +249,9 @@ def build_dataset(train_root: Path, test_root: Path, train_distances: Sequence[f
 
 
 def splits(meta: dict[str, np.ndarray], train_distances: Sequence[float], test_distances: Sequence[float],
-           holdout_users: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(train rows, test rows) as described in the module docstring."""
+           holdout_users: Sequence[str], unlabelled_distances: Sequence[float] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """(train rows, test rows) as described in the module docstring; the test rows include the
+    unlabelled ones."""
     d = np.round(np.asarray(meta["distance_m"], float), 3)
     folder = np.asarray(meta["folder"]).astype(str)
     user = np.asarray(meta["participant"]).astype(str)
@@ -251,8 +260,9 @@ def splits(meta: dict[str, np.ndarray], train_distances: Sequence[float], test_d
     in_train = np.isin(folder, ["train", "both"]) & np.isin(d, np.round(train_distances, 3))
     in_test = np.isin(folder, ["test", "both"]) & np.isin(d, np.round(test_distances, 3))
     held_rep = rep % HELD_OUT_FOLD == 0
+    in_pool = np.isin(folder, ["test", "both"]) & np.isin(d, np.round(unlabelled_distances, 3)) & ~in_train & ~in_test
     tr = in_train & ~held_user & ~held_rep & ~in_test
-    te = (in_test & ~tr) | (in_train & ~tr & ~in_test)
+    te = (in_test & ~tr) | (in_train & ~tr & ~in_test) | in_pool
     return np.flatnonzero(tr), np.flatnonzero(te)
 
 
@@ -261,7 +271,8 @@ def score(meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], train_idx: n
     """Accuracies from saved predictions: all test-distance rows, per distance, per participant
     group (seen in training / never trained on) and the near held-out reference; per participant
     at the test distances, and the most frequent confusions ("true>answer": count) there of the
-    participants never trained on."""
+    participants never trained on; ``unlabelled``: the rows at neither the training nor the test
+    distances (``unlabelled_distances``), where there are any."""
     idx = np.asarray(pred["index"], np.int64)
     true, answer = np.asarray(pred["true"]).astype(str), np.asarray(pred["pred"]).astype(str)
     ok = true == answer
@@ -284,7 +295,9 @@ def score(meta: dict[str, np.ndarray], pred: dict[str, np.ndarray], train_idx: n
     wrong = far & ~seen & ~ok
     pairs, counts = np.unique(np.char.add(np.char.add(true[wrong], ">"), answer[wrong]), return_counts=True)
     top = np.argsort(-counts, kind="stable")[:CONFUSIONS]
-    return {"test_mean": acc(far), "num": int(far.sum()),
+    pool = ~far & ~near  # neither a training nor a test distance
+    return {**({"unlabelled": block(pool)} if pool.any() else {}),
+            "test_mean": acc(far), "num": int(far.sum()),
             "per_distance": {_key(v): acc(far & (d == v)) for v in sorted(set(d[far].tolist()))},
             "per_participant": {p: acc(far & (u == p)) for p in sorted(set(u[far].tolist()))},
             "confusions": {str(pairs[i]): int(counts[i]) for i in top},
@@ -312,8 +325,10 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
         return out
 
     res = agg(runs)
-    for g in ("seen_participants", "held_out_participants", "near_heldout", "near_held_out_participants"):
-        res[g] = agg([r[g] for r in runs])
+    for g in ("seen_participants", "held_out_participants", "near_heldout", "near_held_out_participants",
+              "unlabelled"):
+        if g in runs[0]:
+            res[g] = agg([r[g] for r in runs])
     ps = sorted({p for r in runs for p in r.get("per_participant", {})})
     res["per_participant"] = {p: _mean_std([r["per_participant"].get(p) for r in runs])[0] for p in ps}
     pairs = {k for r in runs for k in r.get("confusions", {})}
@@ -333,7 +348,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    training: str = "plain", adapt: str = "none", keep_trailing: bool = False,
                    aligned_channels: Sequence[str] = ALIGNED_CHANNELS,
                    self_train: dict[str, Any] | None = None, workers: int = 1, propagate: int = 0,
-                   members: int = 1, augment_keep: Sequence[float] | None = None) -> dict[str, Any]:
+                   members: int = 1, augment_keep: Sequence[float] | None = None,
+                   unlabelled_distances: Sequence[float] = (),
+                   brightness_split: Sequence[str] | None = None) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -344,13 +361,19 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     channels (:func:`mhomeges_spec`). ``self_train``: options of the self-training
     (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``propagate``: the
     neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off).
-    ``augment_keep``: the point-dropout range of the augmented training (:func:`train_options`). ``members``:
+    ``augment_keep``: the point-dropout range of the augmented training (:func:`train_options`).
+    ``unlabelled_distances``: the test folder's recordings at these distances join the pooled adaptation,
+    unlabelled and unscored (module docstring; needs ``adapt="self-pooled"`` or ``"co-pooled"``).
+    ``brightness_split``: (brighter, dimmer), two gestures whose saved answers are re-weighted within
+    each test session by the instances' brightness (:mod:`waveman.evaluate.brightness`), every method's
+    and every fusion's, when scoring; the jobs are not retrained. ``members``:
     models per method and seed, answering as an ensemble (module docstring). ``workers``:
     jobs trained at once, in a process pool (:func:`fit_job`; each with ``num_threads`` threads);
-    the co-trained jobs start once every teacher is saved. The results do not depend on it."""
+    a co-trained job starts once its teacher is saved. The results do not depend on it."""
     from ..io import mhomeges as mh
     from ..io.dataset import open_dataset
     from ..train.data import extract_features
+    from .brightness import brightness, brightness_order, split_answers
     from .protocol import run_local
     from .run import TRAIN_PRESET, write_docs
 
@@ -367,6 +390,17 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if self_train or propagate or augment_keep:
         for m in methods:
             train_config(variant(m)[0], preset, epochs, 0, options[m])  # a bad value: ConfigError
+    unlabelled_distances = sorted(float(v) for v in unlabelled_distances)
+    if unlabelled_distances:
+        if adapt not in ("self-pooled", "co-pooled"):
+            raise ValueError("unlabelled distances are read by the pooled adaptation only: they go with --adapt "
+                             f"self-pooled or co-pooled, not {adapt!r}")
+        if leave_one_distance_out:
+            raise ValueError("unlabelled distances do not go with --leave-one-distance-out")
+        both = ({round(v, 3) for v in unlabelled_distances}
+                & {round(float(v), 3) for v in [*train_distances, *test_distances]})
+        if both:
+            raise ValueError(f"unlabelled distances {sorted(both)} are training or test distances too")
     aligned_channels = tuple(aligned_channels)
     mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
     if adapt == "co-pooled":
@@ -382,7 +416,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         tr_recs = [r for r in mh.scan(train_root) if round(r.distance_m, 3) in np.round(train_distances, 3)]
-        te_recs = [r for r in mh.scan(test_root) if round(r.distance_m, 3) in np.round(test_distances, 3)]
+        te_all = mh.scan(test_root)
+        te_recs = [r for r in te_all if round(r.distance_m, 3) in np.round(test_distances, 3)]
+        pool_recs = [r for r in te_all if round(r.distance_m, 3) in np.round(unlabelled_distances, 3)]
     skipped = list(dict.fromkeys(str(w.message) for w in caught))  # one line per folder
     for w in skipped:
         print(f"warning: {w}")
@@ -390,8 +426,16 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         raise ValueError(f"{train_root}: no recordings at the training distances {list(train_distances)}")
     if not te_recs:
         raise ValueError(f"{test_root}: no recordings at the test distances {list(test_distances)}")
+    split = None if brightness_split is None else [str(g) for g in brightness_split]
+    if split is not None and (len(split) != 2 or split[0] == split[1]):
+        raise ValueError(f"brightness split: two different gestures (brighter,dimmer), got {split}")
+    missing = sorted({round(v, 3) for v in unlabelled_distances} - {round(r.distance_m, 3) for r in pool_recs})
+    if missing:
+        raise ValueError(f"{test_root}: no recordings at the unlabelled distances {missing}")
     known = {r.gesture for r in tr_recs}
-    unknown = sorted({r.gesture for r in te_recs} - known)
+    if split is not None and not set(split) <= known:
+        raise ValueError(f"brightness split: {sorted(set(split) - known)} not among the trained gestures {sorted(known)}")
+    unknown = sorted({r.gesture for r in te_recs + pool_recs} - known)
     if unknown:
         raise ValueError(f"{test_root}: gesture(s) {unknown} are not in the training recordings {sorted(known)}; "
                          "the model cannot know them")
@@ -407,8 +451,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     else:
         folds = [(list(train_distances), list(test_distances))]
         need_train = list(train_distances)
-    path = build_dataset(train_root, test_root, need_train, list(test_distances), out, progress=progress,
-                         keep_trailing=keep_trailing)
+    path = build_dataset(train_root, test_root, need_train, list(test_distances) + unlabelled_distances, out,
+                         progress=progress, keep_trailing=keep_trailing)
     ds = open_dataset(path)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"methods": {}, "folds": [], "seeds": list(seeds), "preset": preset,
@@ -420,7 +464,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "skipped_files": skipped, "command": command, "training": training, "adapt": adapt,
                                "train_options": options, "keep_trailing": bool(keep_trailing),
                                "aligned_channels": list(aligned_channels), "self_train": self_train,
-                               "propagate": int(propagate), "members": members, "augment_keep": augment_keep}
+                               "propagate": int(propagate), "members": members, "augment_keep": augment_keep,
+                               "unlabelled_distances": unlabelled_distances, "brightness_split": None}
     from .report import machine
 
     results["machine"] = machine()
@@ -435,13 +480,14 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         extract_features(ds, spec, cache_dir=out / "features", progress=progress)  # the jobs read this cache
         for seed in seeds:
             for fold, (f_train, f_test) in enumerate(folds):
-                tr, _ = splits(ds.meta, f_train, f_test, holdout_users)
+                tr, _ = splits(ds.meta, f_train, f_test, holdout_users, unlabelled_distances)
                 fold_name = "lodo-" + _key(f_test[0]) if leave_one_distance_out else "fixed"
                 jds = [out / "jobs" / f"{method}__s{seed}{_member_tag(k)}__{fold_name}" for k in range(members)]
                 saved.setdefault((method, seed), []).append((jds, tr, f_train, f_test))
                 common = {"spec": spec.key(), "preset": preset, "epochs": epochs,
                           "enhancer_iterations": enhancer_iterations, "dataset": results["dataset"]["sha256"],
-                          "holdout_users": results["holdout_users"]}
+                          "holdout_users": results["holdout_users"],
+                          **({"unlabelled_distances": unlabelled_distances} if unlabelled_distances else {})}
                 opts = options[method]
                 if opts:  # plain jobs keep their old settings (and stay valid)
                     common["train"] = opts
@@ -458,7 +504,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                  "train_distances": f_train, "test_distances": f_test, "settings": want,
                                  "options": opts, "teacher": teacher})
     ctx = {"dataset": str(path), "features": str(out / "features"), "aligned_channels": aligned_channels,
-           "holdout_users": list(holdout_users), "preset": preset, "epochs": epochs,
+           "holdout_users": list(holdout_users),
+           "unlabelled_distances": unlabelled_distances, "preset": preset, "epochs": epochs,
            "enhancer_iterations": enhancer_iterations, "labels": sorted(known), "num_threads": num_threads}
     finished = []
 
@@ -467,11 +514,17 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         if progress:
             print(f"job {len(finished)}/{len(todo)} saved: {jd}", flush=True)
 
-    for wave in ([j for j in todo if j["teacher"] is None], [j for j in todo if j["teacher"] is not None]):
-        if not wave:  # the co-trained jobs read the saved answers of the first wave's teachers
-            continue
-        n = min(workers, len(wave))
-        run_local(wave, {**ctx, "progress": progress and n == 1}, n, done, fn=fit_job)
+    if todo:  # a co-trained job reads its teacher's saved answers: it starts once that job is finished
+        at = {j["dir"]: i for i, j in enumerate(todo)}  # the teachers come first (methods: baseline first)
+        needs = [[at[j["teacher"]]] if j["teacher"] in at else [] for j in todo]
+        n = min(workers, len(todo))
+        run_local(todo, {**ctx, "progress": progress and n == 1}, n, done, fn=fit_job, needs=needs)
+    refine = lambda a: a  # noqa: E731
+    if split is not None:  # the training sessions' brightness order, then the split of every answer
+        bright, sess = brightness(ds, out / "features", results["dataset"]["sha256"]), sessions(ds.meta)
+        results["brightness_split"] = brightness_order(ds.meta["gesture"], sess, bright,
+                                                       saved[(methods[0], seeds[0])][0][1], split)
+        refine = lambda a: split_answers(a, bright, sess, split)  # noqa: E731
     for method in methods:
         runs = []
         for seed in seeds:
@@ -479,7 +532,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
             for jds, tr, f_train, f_test in saved[(method, seed)]:
                 jobs = [json.loads((jd / "result.json").read_text()) for jd in jds]
                 sc = {**jobs[0], "seconds": sum(j["seconds"] for j in jobs)}
-                a = answers(jds)  # rescored: a report follows the current scoring
+                a = refine(answers(jds))  # rescored: a report follows the current scoring
                 sc.update(score(ds.meta, a, a["train_idx"], f_train, f_test))
                 fold_scores.append(sc)
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
@@ -491,7 +544,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for a, b in fusion_pairs(methods):
         runs = []
         for seed in seeds:
-            fold_scores = [score(ds.meta, fuse([ja, jb]), tr, f_train, f_test)
+            fold_scores = [score(ds.meta, refine(fuse([ja, jb])), tr, f_train, f_test)
                            for (ja, tr, f_train, f_test), (jb, *_) in zip(saved[(a, seed)], saved[(b, seed)])]
             runs.append(_merge_folds(fold_scores) if leave_one_distance_out else fold_scores[0])
         results["fusion"][f"{a}+{b}"] = _aggregate(runs)
@@ -500,7 +553,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
                                test_distances, keep_trailing, aligned_channels, self_train, propagate, members,
-                               augment_keep)
+                               augment_keep, unlabelled_distances, split)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -520,7 +573,7 @@ def fit_job(job: dict[str, Any], ctx: dict[str, Any]) -> str:
     base, switches = variant(method)
     ds = open_dataset(ctx["dataset"])
     fs = extract_features(ds, mhomeges_spec(base, ctx["aligned_channels"]), cache_dir=ctx["features"], progress=False)
-    tr, te = splits(ds.meta, f_train, f_test, ctx["holdout_users"])
+    tr, te = splits(ds.meta, f_train, f_test, ctx["holdout_users"], ctx.get("unlabelled_distances", ()))
     teacher = None
     if job["teacher"] is not None:  # the baseline's answers of this seed and fold
         with np.load(Path(job["teacher"]) / "predictions.npz") as z:
@@ -606,14 +659,17 @@ def fuse(models: Sequence[str | Path | Sequence[str | Path]]) -> dict[str, np.nd
     logp = sum(np.log(np.clip(z["prob"], 1e-6, None)) * z["usable"][:, None] for z in zs)
     any_usable = np.any([z["usable"] for z in zs], axis=0)
     pred = np.where(any_usable, ref["classes"][np.argmax(logp, axis=1)], ref["pred"])
-    return {"index": ref["index"], "true": ref["true"], "pred": pred}
+    prob = np.exp(logp - logp.max(1, keepdims=True))
+    return {"index": ref["index"], "true": ref["true"], "pred": pred, "prob": prob / prob.sum(1, keepdims=True),
+            "usable": any_usable, "classes": ref["classes"]}
 
 
 def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one_distance_out: bool,
                  adapt: str, training: str = "plain", train_distances: Sequence[float] = TRAIN_DISTANCES,
                  test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
                  aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None,
-                 propagate: int = 0, members: int = 1, augment_keep: Sequence[float] | None = None) -> str:
+                 propagate: int = 0, members: int = 1, augment_keep: Sequence[float] | None = None,
+                 unlabelled_distances: Sequence[float] = (), brightness_split: Sequence[str] | None = None) -> str:
     """The docs/results.md section a run writes: one per split (held-out participants other than
     :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
@@ -621,8 +677,9 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
     for aligned channels other than :data:`ALIGNED_CHANNELS` (``_channels-DT-XT-ZT``) and for
     self-training options other than the defaults (``_self-train-k0.8-e8``), for smoothed answers
     (``_propagate-k5``), for ensembles (``_members-3``) and for a point-dropout range of the augmented
-    training other than :data:`MHOMEGES_TRAIN`'s (``_dropout-0.1-1``), so runs never overwrite each
-    other's tables."""
+    training other than :data:`MHOMEGES_TRAIN`'s (``_dropout-0.1-1``) and for unlabelled distances in the
+    adaptation (``_unlabelled1.8-2.4m``) and for a brightness split (``_split-lift-up``), so runs never
+    overwrite each other's tables."""
     from .protocol import ABLATION_ROWS
 
     users = sorted(str(u).lstrip("Uu") for u in holdout_users)
@@ -639,7 +696,10 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
             + ("" if tuple(aligned_channels) == ALIGNED_CHANNELS else "_channels-" + "-".join(aligned_channels))
             + _self_train_tag(self_train) + (f"_propagate-k{propagate}" if propagate else "")
             + (f"_members-{members}" if members > 1 else "")
-            + ("" if augment_keep is None else "_dropout-" + "-".join(f"{v:g}" for v in augment_keep)))
+            + ("" if augment_keep is None else "_dropout-" + "-".join(f"{v:g}" for v in augment_keep))
+            + (f"_unlabelled{_key(min(unlabelled_distances))}" + (f"-{_key(max(unlabelled_distances))}m"
+               if len(unlabelled_distances) > 1 else "m") if len(unlabelled_distances) else "")
+            + ("" if brightness_split is None else "_split-" + "-".join(brightness_split)))
 
 
 def _self_train_tag(self_train: dict[str, Any] | None) -> str:
@@ -732,7 +792,21 @@ def markdown(res: dict[str, Any]) -> str:
                  "every method's answers, the baseline's included, are then smoothed within each session: the "
                  f"log-probabilities of a row are mixed with the mean of those of its {res['propagate']} nearest rows "
                  f"(cosine similarity of the centred inputs) with weight {PROPAGATE_ALPHA:g}."
-                 if res.get("propagate") else ""), ""]
+                 if res.get("propagate") else "")
+              + (f" Unlabelled distances ({', '.join(f'{v:g}' for v in res['unlabelled_distances'])} m): the test "
+                 "folder's recordings there join the test sessions of the pooled adaptation, unlabelled; they are "
+                 "scored on their own below, in none of the groups."
+                 if res.get("unlabelled_distances") else ""), ""]
+    bs = res.get("brightness_split")
+    if bs:
+        L += [f"Brightness split (`brightness_split={bs['pair']}`, `waveman.evaluate.brightness`): in "
+              f"each test session, the rows answered {bs['pair'][0]} or {bs['pair'][1]} are told apart by their "
+              "brightness (the mean SNR of the instance's points): a two-Gaussian mixture is fitted to it, and its "
+              f"likelihood ratio multiplies the odds of {bs['pair'][0]} against {bs['pair'][1]} "
+              "(`waveman.train.adapt.split_pair`); every method's and fusion's saved answers, when scoring. In "
+              f"training, {bs['pair'][0]} is the brighter in {bs['brighter_in']} of {bs['training_sessions']} sessions"
+              + (f" (Cohen's d {bs['d_min']:.1f} at least, median {bs['d_median']:.1f})." if bs["training_sessions"] else "."),
+              ""]
     if res.get("members", 1) > 1:
         L += [f"Ensembles (`members={res['members']}`, `waveman.evaluate.crossdistance.answers`): each method's answer "
               f"for seed s is the mean of the probabilities of {res['members']} models trained alike with the seeds "
@@ -787,5 +861,11 @@ def markdown(res: dict[str, Any]) -> str:
             L.append(f"- {n}: seen participants {_pct(a['test_mean'], a.get('test_std'))} % (n={a['num']})"
                      + (f", held-out participants {_pct(b['test_mean'], b.get('test_std'))} % (n={b['num']})"
                         if b.get("num") else ""))
+        L.append("")
+    pool = [(n, m["unlabelled"]) for n, m in res["methods"].items() if m.get("unlabelled", {}).get("num")]
+    if pool:
+        L += ["The unlabelled rows, answered like the test rows (all participants, %):", ""]
+        L += [f"- {n}: {_pct(b['test_mean'], b.get('test_std'))} % (n={b['num']}; "
+              + ", ".join(f"{d} m {_pct(v)}" for d, v in b["per_distance"].items()) + ")" for n, b in pool]
         L.append("")
     return "\n".join(L)

@@ -397,24 +397,42 @@ def run_jobs(jobs: Sequence[Job], ctx: Context, executor: str = "local", workers
     return [results[j.key] for j in jobs]
 
 
-def run_local(jobs: Sequence, ctx, workers: int | None, done: Callable, fn: Callable | None = None) -> None:
+def run_local(jobs: Sequence, ctx, workers: int | None, done: Callable, fn: Callable | None = None,
+              needs: Sequence[Sequence[int]] | None = None) -> None:
     """``fn(job, ctx)`` (default :func:`run_job`) for every job, in this process or, with more than
     one worker, in a pool of spawned processes (``fn`` then a top-level function); ``done`` gets each
-    return value as it comes."""
+    return value as it comes. ``needs[i]``: the indices of the earlier jobs that job ``i`` reads
+    (a co-trained job, its teacher's); in a pool it starts as soon as those are finished."""
     fn = run_job if fn is None else fn
+    needs = [set(k) for k in (needs if needs is not None else [()] * len(jobs))]
+    if len(needs) != len(jobs) or any(not 0 <= k < i for i, ks in enumerate(needs) for k in ks):
+        raise ValueError("run_local: needs must give, for every job, indices of earlier jobs")
     n = max(1, int(workers or min(len(jobs), os.cpu_count() or 1)))
-    if n == 1:
+    if n == 1:  # in order: every job after the ones it needs
         for j in jobs:
             done(fn(j, ctx))
         return
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=exit_with_parent,
                              initargs=(os.getpid(),)) as pool:
-        futs = [pool.submit(fn, j, ctx) for j in jobs]
-        for f in as_completed(futs):
-            done(f.result())
+        running: dict = {}
+        finished: set[int] = set()
+        waiting = list(range(len(jobs)))
+
+        def submit_ready() -> None:
+            for i in [i for i in waiting if needs[i] <= finished]:
+                waiting.remove(i)
+                running[pool.submit(fn, jobs[i], ctx)] = i
+
+        submit_ready()
+        while running:
+            ready, _ = wait(running, return_when=FIRST_COMPLETED)
+            for f in ready:
+                finished.add(running.pop(f))
+                done(f.result())
+            submit_ready()
 
 
 #: How often a pool worker checks that the process that started it is still there [s].

@@ -37,6 +37,12 @@ decision boundaries to the session. None uses a label of the session it adapts t
    neighbours in input space, one step of label propagation. A session holds dozens of
    repetitions of every gesture by one person at one place; a repetition that the model gets
    wrong usually has right-answered repetitions of the same gesture next to it.
+6. **Pair split** (:func:`split_pair`): two gestures that a model confuses but that differ in a
+   scalar measured on each instance (for mHomeGes, lift and up in the mean SNR of their points,
+   higher for lift in every training session) are told apart within each session by a
+   two-Gaussian mixture on that scalar, whose likelihood ratio multiplies the model's answer. It
+   works on saved answers (:mod:`waveman.evaluate.brightness`), not inside
+   :func:`waveman.train.classifier.evaluate`.
 
 Before any of them, a model whose features hold the SNR-time channel with
 ``FeatureConfig.snr_reference = "session"`` has that channel referenced to its session
@@ -59,6 +65,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from scipy.special import expit
 from torch import nn
 
 ADAPT_MODES = ("none", "session", "self", "self-pooled", "co-pooled")
@@ -325,3 +332,58 @@ def propagate(prob: np.ndarray, x: np.ndarray, sessions: np.ndarray, k: int,
         out[rows] = (1.0 - alpha) * logp[rows] + alpha * logp[rows][nb].mean(1)
     q = np.exp(out - out.max(1, keepdims=True))
     return (q / q.sum(1, keepdims=True)).astype(np.float32)
+
+
+#: :func:`split_pair`: a session's rows answered as one of the pair, fewer than this, are left alone.
+SPLIT_MIN_ROWS = 8
+
+
+def two_gaussian_log_odds(b: np.ndarray, iters: int = 50) -> np.ndarray:
+    """log p(b | upper) - log p(b | lower) for a mixture of two 1-D Gaussians of equal weight and one
+    variance fitted to ``b`` by EM (started at the quartiles): the upper component is the one of
+    larger mean. Equal weights encode that the two gestures are about equally frequent."""
+    b = np.asarray(b, np.float64)
+    mu = np.percentile(b, [25.0, 75.0])
+    var = max(float(np.var(b)) / 2.0, 1e-9)
+    for _ in range(iters):
+        ll = -0.5 * (b[:, None] - mu[None]) ** 2 / var
+        r = np.exp(ll - ll.max(1, keepdims=True))
+        r /= r.sum(1, keepdims=True)
+        mu = (r * b[:, None]).sum(0) / np.maximum(r.sum(0), 1e-12)
+        var = max(float((r * (b[:, None] - mu[None]) ** 2).sum()) / b.size, 1e-9)
+    lo, hi = np.argsort(mu)
+    return ((b - mu[lo]) ** 2 - (b - mu[hi]) ** 2) / (2.0 * var)
+
+
+def split_pair(prob: np.ndarray, feature: np.ndarray, sessions: np.ndarray, upper: int, lower: int,
+               min_rows: int = SPLIT_MIN_ROWS) -> np.ndarray:
+    """``prob`` (N, K) with the answers between classes ``upper`` and ``lower`` re-weighted by a
+    per-instance ``feature`` (N,) that is larger for ``upper`` within a session (step 6 of the module
+    docstring). In each session, the rows whose most probable class is one of the two are taken;
+    :func:`two_gaussian_log_odds` of their feature is added to their log-odds of ``upper`` against
+    ``lower``,
+
+        log q_u - log q_l = log p_u - log p_l + log N(f; mu_u, s^2) - log N(f; mu_l, s^2),
+
+    with q_u + q_l = p_u + p_l (the other classes keep their probability): the product of the
+    model's answer and the likelihood ratio of the feature, as for two independent views. Rows with
+    a non-finite feature, and sessions with fewer than ``min_rows`` such rows, keep their answers."""
+    p = np.asarray(prob, np.float64)
+    f = np.asarray(feature, np.float64)
+    sessions = np.asarray(sessions, dtype=object)
+    if len(f) != len(p) or len(sessions) != len(p):
+        raise ValueError(f"split_pair: {len(p)} answers, {len(f)} features and {len(sessions)} sessions")
+    if upper == lower or not (0 <= upper < p.shape[1] and 0 <= lower < p.shape[1]):
+        raise ValueError(f"split_pair: classes {upper} and {lower} must be two different columns of {p.shape[1]}")
+    out = p.copy()
+    top = p.argmax(1)
+    for s in np.unique(sessions):
+        rows = np.flatnonzero((sessions == s) & np.isin(top, [upper, lower]) & np.isfinite(f))
+        if rows.size < max(min_rows, 2):
+            continue
+        pu, pl = np.clip(p[rows, upper], 1e-12, None), np.clip(p[rows, lower], 1e-12, None)
+        z = np.log(pu) - np.log(pl) + two_gaussian_log_odds(f[rows])
+        tot = pu + pl
+        out[rows, upper] = tot * expit(z)
+        out[rows, lower] = tot * expit(-z)
+    return out.astype(np.float32)
