@@ -240,7 +240,6 @@ def test_a_dropout_range_reaches_the_augmented_methods_only_and_names_the_sectio
         in docs.read_text()
 
 
-
 def test_a_brightness_split_rescores_the_saved_answers_without_training(small_folder, tmp_path, monkeypatch):
     seen = _record_fit(monkeypatch)
     _rejected_before_any_work(small_folder, tmp_path, seen, "brightness split", (
@@ -279,7 +278,6 @@ def test_a_brightness_split_rescores_the_saved_answers_without_training(small_fo
     assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_keep-trailing_split-down-push -->" in docs.read_text()
 
 
-
 def test_brightness_order_compares_the_pair_within_each_training_session():
     g = np.array(["lift"] * 4 + ["up"] * 4 + ["lift"] * 4 + ["up"] * 4 + ["lift"] * 2 + ["up"] * 2, dtype=object)
     meta = {"gesture": g, "participant": np.array(["U1"] * 8 + ["U2"] * 8 + ["U3"] * 4, dtype=object),
@@ -289,6 +287,7 @@ def test_brightness_order_compares_the_pair_within_each_training_session():
     o = br.brightness_order(g, cd.sessions(meta), b, np.arange(len(g)), ["lift", "up"])
     assert o["training_sessions"] == 2 and o["brighter_in"] == 1  # U3 has too few of each
     assert o["d_min"] == pytest.approx(-10.0) and o["d_median"] == pytest.approx(5.0)  # +10 / 0.5, -5 / 0.5
+
 
 # -- session adaptation ---------------------------------------------------------------------------
 
