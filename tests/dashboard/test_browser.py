@@ -122,14 +122,15 @@ def test_two_tabs_reload_and_close_leave_no_errors_or_tasks(browser, tmp_path):
     with running(standin_dashboard(tmp_path=tmp_path)) as (base, dash, errors):
         a, ca = open_page(browser, base)
         b, cb = open_page(browser, base)
+        # 10 s each: once, in a full test run on 2 cores, a reloaded page took over 3 s to show 4 updates
         for p in (a, b):
-            p.wait_for_function("window.waveman.stats.frameUpdates > 3", timeout=3000)
+            p.wait_for_function("window.waveman.stats.frameUpdates > 3", timeout=10000)
         assert dash.hub.num_clients == 2
         for _ in range(3):
             a.reload()
-            a.wait_for_function("window.waveman.stats.frameUpdates > 3", timeout=3000)
+            a.wait_for_function("window.waveman.stats.frameUpdates > 3", timeout=10000)
         n = b.evaluate("window.waveman.stats.frameUpdates")
-        b.wait_for_function(f"window.waveman.stats.frameUpdates > {n + 5}", timeout=3000)  # b kept updating
+        b.wait_for_function(f"window.waveman.stats.frameUpdates > {n + 5}", timeout=10000)  # b kept updating
         a.close()
         b.close()
         deadline = time.monotonic() + 5
