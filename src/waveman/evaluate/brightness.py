@@ -31,10 +31,9 @@ def brightness(ds, cache_dir: str | Path | None = None, sha256: str | None = Non
         return np.load(path)
     b = np.full(len(ds), np.nan)
     for i in range(len(ds)):
-        snr = [f.snr for f in ds[i].frames]
-        n = sum(len(v) for v in snr)
-        if n:
-            b[i] = sum(float(np.sum(v, dtype=np.float64)) for v in snr) / n
+        snr = np.concatenate([f.snr for f in ds[i].frames] or [np.zeros(0)])
+        if snr.size:
+            b[i] = snr.mean(dtype=np.float64)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.save(path, b)
@@ -59,7 +58,7 @@ def brightness_order(gestures: np.ndarray, sessions: np.ndarray, bright: np.ndar
 
 def split_answers(a: dict[str, np.ndarray], bright: np.ndarray, sess: np.ndarray,
                   pair: Sequence[str]) -> dict[str, np.ndarray]:
-    """Saved answers ``a`` (:func:`answers` or :func:`fuse`) with the two gestures of ``pair`` (brighter,
+    """Saved answers ``a`` (:func:`waveman.evaluate.crossdistance.answers` or ``fuse``) with the two gestures of ``pair`` (brighter,
     dimmer) told apart within each session by the instances' brightness (:func:`brightness`,
     :func:`waveman.train.adapt.split_pair`); unusable rows keep their answer."""
     from ..train import adapt

@@ -401,6 +401,9 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                 & {round(float(v), 3) for v in [*train_distances, *test_distances]})
         if both:
             raise ValueError(f"unlabelled distances {sorted(both)} are training or test distances too")
+    split = None if brightness_split is None else [str(g) for g in brightness_split]
+    if split is not None and (len(split) != 2 or split[0] == split[1]):
+        raise ValueError(f"brightness split: two different gestures (brighter,dimmer), got {split}")
     aligned_channels = tuple(aligned_channels)
     mhomeges_spec("ours", aligned_channels)  # a bad channel list fails here (ConfigError)
     if adapt == "co-pooled":
@@ -426,9 +429,6 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         raise ValueError(f"{train_root}: no recordings at the training distances {list(train_distances)}")
     if not te_recs:
         raise ValueError(f"{test_root}: no recordings at the test distances {list(test_distances)}")
-    split = None if brightness_split is None else [str(g) for g in brightness_split]
-    if split is not None and (len(split) != 2 or split[0] == split[1]):
-        raise ValueError(f"brightness split: two different gestures (brighter,dimmer), got {split}")
     missing = sorted({round(v, 3) for v in unlabelled_distances} - {round(r.distance_m, 3) for r in pool_recs})
     if missing:
         raise ValueError(f"{test_root}: no recordings at the unlabelled distances {missing}")
@@ -519,12 +519,15 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         needs = [[at[j["teacher"]]] if j["teacher"] in at else [] for j in todo]
         n = min(workers, len(todo))
         run_local(todo, {**ctx, "progress": progress and n == 1}, n, done, fn=fit_job, needs=needs)
-    refine = lambda a: a  # noqa: E731
+    bright = sess = None
     if split is not None:  # the training sessions' brightness order, then the split of every answer
         bright, sess = brightness(ds, out / "features", results["dataset"]["sha256"]), sessions(ds.meta)
         results["brightness_split"] = brightness_order(ds.meta["gesture"], sess, bright,
                                                        saved[(methods[0], seeds[0])][0][1], split)
-        refine = lambda a: split_answers(a, bright, sess, split)  # noqa: E731
+
+    def refine(a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return a if split is None else split_answers(a, bright, sess, split)
+
     for method in methods:
         runs = []
         for seed in seeds:
