@@ -121,3 +121,66 @@ def test_preset_epochs_hold_unless_overridden(features):
     assert len(quick.history) == 8 == quick.config.epochs
     two = fit(fs, tr, method="baseline", preset="quick", epochs=2, progress=False, num_threads=1)
     assert len(two.history) == 2
+
+
+# -- farther views of the training instances (TrainConfig.far_views_db) ------------------------------
+
+def test_far_views_are_checked_and_left_out_of_the_config_when_off():
+    from waveman.configio import ConfigError
+
+    for bad in ([-3.0], [0.0], [float("nan")], [6.0, 6.0], [True]):
+        with pytest.raises(ConfigError, match="far_views_db"):
+            TrainConfig.for_method("ours", far_views_db=bad)
+    assert "far_views_db" not in TrainConfig.for_method("ours").to_dict()
+    cfg = TrainConfig.for_method("ours", far_views_db=[3.0, 6.0])
+    assert cfg.to_dict()["far_views_db"] == [3.0, 6.0] and TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.fixture(scope="module")
+def snr_dataset(tmp_path_factory):
+    """The synthetic instances with an SNR per point (the simulator's own are 0 dB): 10 log10 of the
+    amplitude, 10 dB up, so every view of a few dB keeps some of each instance."""
+    import synth
+    from waveman.io.dataset import Sample, write_dataset
+    from waveman.radar.pointcloud import PointCloud
+
+    out = []
+    for s in synth.samples(per_cell=3, positions=("P1", "P3"), seed=1):
+        frames = [PointCloud.from_xyz(f.x, f.y, f.z, f.velocity, f.amplitude, 10.0 + 10 * np.log10(f.amplitude),
+                                      frame_index=f.frame_index, timestamp=f.timestamp) for f in s.frames]
+        out.append(Sample(frames, s.meta))
+    return write_dataset(tmp_path_factory.mktemp("snr") / "snr.h5", out)
+
+
+def test_training_shows_each_row_as_recorded_or_as_one_farther_view(snr_dataset, monkeypatch, tmp_path):
+    import waveman.train.classifier as classifier
+    from dataclasses import replace
+
+    spec = method_spec("baseline")
+    fs = extract_features(snr_dataset, spec, progress=False)
+    far = extract_features(snr_dataset, replace(spec, snr_loss_db=4.0), progress=False)
+    assert far.usable.all() and (far.density < fs.density).all()  # every instance keeps some, never all
+    seen = []
+
+    def spy_augmenter(cfg, fc):
+        def aug(xb, gen, density):
+            seen.append((xb.numpy().copy(), density.numpy().copy()))
+            return xb
+        return aug
+
+    monkeypatch.setattr(classifier, "make_augmenter", spy_augmenter)
+    tr = np.flatnonzero(fs.meta["position"] == "P1")
+    cfg = TrainConfig.for_method("baseline", epochs=3, augment={"scale": 0.1}, far_views_db=[4.0])
+    fit(fs, tr, train_config=cfg, progress=False, num_threads=1, cache_dir=tmp_path)
+    rows = np.concatenate([b for b, _ in seen])
+    dens = np.concatenate([d for _, d in seen])
+    flat = rows.reshape(len(rows), -1)
+    gap = [np.abs(flat[:, None] - v.x[tr].reshape(len(tr), -1)[None]).max(-1) for v in (fs, far)]
+    rec = [g.min(1) == 0 for g in gap]
+    assert (rec[0] ^ rec[1]).all()  # every row shown is one or the other, never a mix
+    assert 0.35 < rec[1].mean() < 0.65  # with equal odds (3 epochs of every row)
+    j = gap[1].argmin(1)[rec[1]]  # a farther row comes with the farther view's density
+    np.testing.assert_allclose(dens[rec[1]], far.density[tr][j], rtol=1e-6)
+    assert list(tmp_path.glob("*.npz"))  # the view's features were cached where asked
+    with pytest.raises(ValueError, match="point clouds"):  # bare arrays have no point clouds to attenuate
+        fit({"x": fs.x, "labels": fs.labels}, tr, train_config=cfg, progress=False, num_threads=1)

@@ -82,3 +82,22 @@ def test_the_feature_cache_is_written_even_when_the_features_come_from_the_memo(
     fresh = extract_features(dataset_path, method_spec("ours"), cache_dir=tmp_path / "a", memo=False, progress=False)
     np.testing.assert_array_equal(fresh.x, features.x)  # read back from the file
     assert not list(tmp_path.glob("*/*.tmp.npz"))
+
+
+def test_a_farther_view_is_a_spec_field_that_the_recorded_specs_do_not_carry():
+    from dataclasses import replace
+
+    spec = method_spec("ours")
+    assert "snr_loss_db" not in spec.to_dict()  # so the cache keys of the recorded instances stay as they were
+    assert replace(spec, snr_loss_db=0.0).key() == spec.key()
+    far = replace(spec, snr_loss_db=6.0)
+    assert far.key() != spec.key() and FeatureSpec.from_dict(far.to_dict()) == far
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ConfigError, match="snr_loss_db"):
+            replace(spec, snr_loss_db=bad)
+    rng = np.random.default_rng(0)
+    frames = [PointCloud.from_xyz(f.x, f.y, f.z, f.velocity, f.amplitude, 10.0 + 10 * np.log10(f.amplitude),
+                                  frame_index=f.frame_index) for f in synth.instance("push", 2.0, 10.0, 0.0, rng)]
+    near, seen_far = featurize(frames, spec), featurize(frames, replace(spec, snr_loss_db=2.0))
+    assert near.usable and seen_far.usable and seen_far.density < 0.8 * near.density
+    assert not featurize(frames, replace(spec, snr_loss_db=60.0)).usable  # nothing left above the threshold

@@ -37,7 +37,8 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
 ``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
-options given), ``propagate``, ``members``, ``augment_keep`` and ``unlabelled_distances``; a method
+options given), ``propagate``, ``members``, ``augment_keep``, ``unlabelled_distances`` and
+``far_views_db``; a method
 block holds ``unlabelled`` where there are unlabelled rows. Accuracies are fractions in [0, 1].
 
 ``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
@@ -116,7 +117,7 @@ def is_aligned(method: str) -> bool:
 
 def train_options(method: str, training: str = "plain", adapt: str = "none",
                   self_train: dict[str, Any] | None = None, propagate: int = 0,
-                  augment_keep: Sequence[float] | None = None) -> dict[str, Any]:
+                  augment_keep: Sequence[float] | None = None, far_views: Sequence[float] = ()) -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
 
     ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
@@ -130,7 +131,9 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     (``TrainConfig.propagate_k``, the teacher's too); it needs an ``adapt`` other than ``"none"``.
     ``augment_keep`` (low, high): with ``training="augmented"``, the range of the point-dropout keep
     probability of the augmented methods instead of :data:`MHOMEGES_TRAIN`'s (how sparse a cloud
-    the training shows, :class:`waveman.train.augment.AugmentConfig`)."""
+    the training shows, :class:`waveman.train.augment.AugmentConfig`). ``far_views`` (dB): with
+    ``training="augmented"``, the augmented methods also train on their instances as the radar would see
+    them farther away, every reflection that many dB weaker (``TrainConfig.far_views_db``)."""
     from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
@@ -146,6 +149,11 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
             raise ValueError(f"augment_keep: need (low, high), got {list(augment_keep)}")
         if "augment" in opts:  # the raw methods train plainly
             opts["augment"] = {**opts["augment"], "keep": list(augment_keep)}
+    if len(far_views):
+        if training != "augmented":
+            raise ValueError(f"far_views goes with training='augmented', not {training!r}")
+        if "augment" in opts:
+            opts["far_views_db"] = [float(v) for v in far_views]
     if adapt == "co-pooled":  # the raw pipeline is the teacher: it self-trains on its own answers
         opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
     elif adapt != "none":
@@ -350,7 +358,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    self_train: dict[str, Any] | None = None, workers: int = 1, propagate: int = 0,
                    members: int = 1, augment_keep: Sequence[float] | None = None,
                    unlabelled_distances: Sequence[float] = (),
-                   brightness_split: Sequence[str] | None = None) -> dict[str, Any]:
+                   brightness_split: Sequence[str] | None = None, far_views: Sequence[float] = ()) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -362,6 +370,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     (:data:`SELF_TRAIN_OPTIONS`, :func:`train_options`; None values are the defaults). ``propagate``: the
     neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off).
     ``augment_keep``: the point-dropout range of the augmented training (:func:`train_options`).
+    ``far_views`` (dB): the augmented training also shows its instances as seen farther away
+    (:func:`train_options`, :mod:`waveman.features.attenuate`).
     ``unlabelled_distances``: the test folder's recordings at these distances join the pooled adaptation,
     unlabelled and unscored (module docstring; needs ``adapt="self-pooled"`` or ``"co-pooled"``).
     ``brightness_split``: (brighter, dimmer), two gestures whose saved answers are re-weighted within
@@ -385,9 +395,10 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         raise ValueError(f"members: must be an integer >= 1, got {members!r}")
     self_train = {k: v for k, v in (self_train or {}).items() if v is not None}
     augment_keep = None if augment_keep is None else [float(v) for v in augment_keep]
-    options = {m: train_options(m, training, adapt, self_train, propagate, augment_keep)
+    far_views = sorted(float(v) for v in far_views)
+    options = {m: train_options(m, training, adapt, self_train, propagate, augment_keep, far_views)
                for m in methods}  # bad options fail here
-    if self_train or propagate or augment_keep:
+    if self_train or propagate or augment_keep or far_views:
         for m in methods:
             train_config(variant(m)[0], preset, epochs, 0, options[m])  # a bad value: ConfigError
     unlabelled_distances = sorted(float(v) for v in unlabelled_distances)
@@ -465,7 +476,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "train_options": options, "keep_trailing": bool(keep_trailing),
                                "aligned_channels": list(aligned_channels), "self_train": self_train,
                                "propagate": int(propagate), "members": members, "augment_keep": augment_keep,
-                               "unlabelled_distances": unlabelled_distances, "brightness_split": None}
+                               "unlabelled_distances": unlabelled_distances, "far_views_db": far_views,
+                               "brightness_split": None}
     from .report import machine
 
     results["machine"] = machine()
@@ -477,7 +489,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for method in methods:
         base, switches = variant(method)
         specs[method] = spec = mhomeges_spec(base, aligned_channels)
-        extract_features(ds, spec, cache_dir=out / "features", progress=progress)  # the jobs read this cache
+        for loss in [0.0, *options[method].get("far_views_db", [])]:  # the jobs read this cache
+            extract_features(ds, replace(spec, snr_loss_db=loss), cache_dir=out / "features", progress=progress)
         for seed in seeds:
             for fold, (f_train, f_test) in enumerate(folds):
                 tr, _ = splits(ds.meta, f_train, f_test, holdout_users, unlabelled_distances)
@@ -556,7 +569,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
                                test_distances, keep_trailing, aligned_channels, self_train, propagate, members,
-                               augment_keep, unlabelled_distances, split)
+                               augment_keep, unlabelled_distances, split, far_views)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -590,7 +603,7 @@ def fit_job(job: dict[str, Any], ctx: dict[str, Any]) -> str:
               progress=ctx["progress"], num_threads=ctx["num_threads"], device="cpu", labels=ctx["labels"],
               enhancer_config=enhancer_config(preset, ctx["enhancer_iterations"]),
               train_config=train_config(base, preset, epochs, seed, {**opts, **switches}) if opts else None,
-              sessions=sessions(ds.meta), teacher=teacher, **({} if opts else switches))
+              sessions=sessions(ds.meta), teacher=teacher, cache_dir=ctx["features"], **({} if opts else switches))
     p = res.predictions
     np.savez(jd / "predictions.npz", index=p["index"], true=np.asarray(p["true"]).astype(str),
              pred=np.asarray(p["pred"]).astype(str), prob=p["prob"], usable=p["usable"],
@@ -672,7 +685,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
                  test_distances: Sequence[float] = TEST_DISTANCES, keep_trailing: bool = False,
                  aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None,
                  propagate: int = 0, members: int = 1, augment_keep: Sequence[float] | None = None,
-                 unlabelled_distances: Sequence[float] = (), brightness_split: Sequence[str] | None = None) -> str:
+                 unlabelled_distances: Sequence[float] = (), brightness_split: Sequence[str] | None = None,
+                 far_views: Sequence[float] = ()) -> str:
     """The docs/results.md section a run writes: one per split (held-out participants other than
     :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
@@ -681,8 +695,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
     self-training options other than the defaults (``_self-train-k0.8-e8``), for smoothed answers
     (``_propagate-k5``), for ensembles (``_members-3``) and for a point-dropout range of the augmented
     training other than :data:`MHOMEGES_TRAIN`'s (``_dropout-0.1-1``) and for unlabelled distances in the
-    adaptation (``_unlabelled1.8-2.4m``) and for a brightness split (``_split-lift-up``), so runs never
-    overwrite each other's tables."""
+    adaptation (``_unlabelled1.8-2.4m``) and for a brightness split (``_split-lift-up``) and for farther
+    views in training (``_far-4-8-12db``), so runs never overwrite each other's tables."""
     from .protocol import ABLATION_ROWS
 
     users = sorted(str(u).lstrip("Uu") for u in holdout_users)
@@ -702,7 +716,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
             + ("" if augment_keep is None else "_dropout-" + "-".join(f"{v:g}" for v in augment_keep))
             + (f"_unlabelled{_key(min(unlabelled_distances))}" + (f"-{_key(max(unlabelled_distances))}m"
                if len(unlabelled_distances) > 1 else "m") if len(unlabelled_distances) else "")
-            + ("" if brightness_split is None else "_split-" + "-".join(brightness_split)))
+            + ("" if brightness_split is None else "_split-" + "-".join(brightness_split))
+            + ("_far-" + "-".join(f"{v:g}" for v in far_views) + "db" if len(far_views) else ""))
 
 
 def _self_train_tag(self_train: dict[str, Any] | None) -> str:
@@ -800,6 +815,12 @@ def markdown(res: dict[str, Any]) -> str:
                  "folder's recordings there join the test sessions of the pooled adaptation, unlabelled; they are "
                  "scored on their own below, in none of the groups."
                  if res.get("unlabelled_distances") else ""), ""]
+    if res.get("far_views_db"):
+        L += [f"Farther views (`far_views_db={res['far_views_db']}`, `waveman.features.attenuate`): the augmented "
+              "methods train on every instance, at random and with equal odds, as recorded or as the radar would "
+              "see it with every reflection " + ", ".join(f"{v:g}" for v in res["far_views_db"])
+              + " dB weaker (40 log10(R'/R) of the radar equation): the points under the instance's lowest SNR "
+              "are dropped, and the empty frames at its ends cut.", ""]
     bs = res.get("brightness_split")
     if bs:
         L += [f"Brightness split (`brightness_split={bs['pair']}`, `waveman.evaluate.brightness`): in "

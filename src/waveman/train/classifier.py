@@ -91,6 +91,11 @@ class TrainConfig:
     #: (:func:`waveman.train.adapt.propagate`); 0 = off. Left out of ``to_dict`` at their defaults.
     propagate_k: int = 0
     propagate_alpha: float = PROPAGATE_ALPHA
+    #: Farther views of the training instances: each training row is shown, at random and with equal
+    #: odds, as recorded or as the radar would see it with every reflection this many dB weaker
+    #: (:func:`waveman.features.attenuate.attenuate`; the radar equation's 40 log10(R'/R)). They are
+    #: featurised from the dataset's point clouds. Empty = off, left out of ``to_dict``.
+    far_views_db: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -125,6 +130,11 @@ class TrainConfig:
                               f"mode ({' | '.join(m for m in ADAPT_MODES if m != 'none')}), not adapt='none'")
         if not 0.0 < self.propagate_alpha < 1.0:
             raise ConfigError(f"train.propagate_alpha: must be in (0, 1), got {self.propagate_alpha}")
+        views = list(self.far_views_db)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0 for v in views) \
+                or len(set(views)) != len(views):
+            raise ConfigError(f"train.far_views_db: distinct finite losses in dB > 0, got {views}")
+        object.__setattr__(self, "far_views_db", tuple(float(v) for v in views))  # a list from JSON or TOML
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -143,7 +153,7 @@ class TrainConfig:
         d = to_dict(self)
         for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none"),
                            ("self_train_keep", SELF_TRAIN_KEEP), ("self_train_epochs", SELF_TRAIN_EPOCHS),
-                           ("propagate_k", 0), ("propagate_alpha", PROPAGATE_ALPHA)):
+                           ("propagate_k", 0), ("propagate_alpha", PROPAGATE_ALPHA), ("far_views_db", [])):
             if d[k] == default:
                 del d[k]
         return d
@@ -267,6 +277,20 @@ def _referenced(fs: FeatureSet, sessions) -> FeatureSet:
     return replace(fs, x=x)
 
 
+def _far_views(fs: FeatureSet, cfg: "TrainConfig", sessions, cache_dir, progress: bool) -> list[FeatureSet]:
+    """The FeatureSets of ``cfg.far_views_db``: the rows of ``fs`` featurised from its dataset with
+    every reflection that many dB weaker (``FeatureSpec.snr_loss_db``), referenced like ``fs``."""
+    if not cfg.far_views_db:
+        return []
+    path = fs.source.get("path")
+    if not path:
+        raise ValueError("train.far_views_db: the farther views are made from the point clouds; pass a dataset "
+                         "or its FeatureSet, not bare arrays")
+    return [_referenced(extract_features(path, replace(fs.spec, snr_loss_db=fs.spec.snr_loss_db + float(d)),
+                                         cache_dir=cache_dir, progress=progress), sessions)
+            for d in cfg.far_views_db]
+
+
 def _check_features(fs: FeatureSet, spec, model_name: str) -> None:
     if fs.x.ndim != 4:
         raise ValueError(f"features: expected (N, C, H, T), got shape {fs.x.shape}")
@@ -338,6 +362,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
     sess = session_ids(sessions, n) if cfg.adapt != "none" else None
+    views = _far_views(fs, cfg, sessions, cache_dir, progress)
     fs = _referenced(fs, sessions)
 
     out = Path(out_dir) if out_dir else None
@@ -371,12 +396,21 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     torch.manual_seed(cfg.seed)
     model = create(cfg.model, **cfg.model_options(len(classes), fs.spec.shape)).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    X = torch.from_numpy(np.ascontiguousarray(x_all[tr_fit])).to(dev)
-    # adapt="session"/"self": each training row's session mean, subtracted after any augmentation (which
-    # works on the spectrograms' non-negative counts)
-    M = None if sess is None else torch.from_numpy(session_means(x_all[tr_fit], sess[tr_fit])).to(dev)
+    # the training rows as recorded, then as each farther view (the recorded row where a view is unusable)
+    xs_fit, dens_fit = [x_all[tr_fit]], [fs.density[tr_fit]]
+    for v in views:
+        ok = v.usable[tr_fit]
+        xv = x_all[tr_fit].copy()
+        if ok.any():
+            xv[ok] = apply_enhancer(E, v.x[tr_fit[ok]], device=dev) if E is not None else v.x[tr_fit[ok]]
+        xs_fit.append(xv)
+        dens_fit.append(np.where(ok, v.density[tr_fit], fs.density[tr_fit]))
+    X = torch.from_numpy(np.ascontiguousarray(np.stack(xs_fit))).to(dev)  # (views, rows, C, H, T)
+    # adapt="session"/"self": each training row's session mean (in its view), subtracted after any
+    # augmentation (which works on the spectrograms' non-negative counts)
+    M = None if sess is None else torch.from_numpy(np.stack([session_means(xv, sess[tr_fit]) for xv in xs_fit])).to(dev)
     aug = make_augmenter(cfg.augment, fs.spec.features) if cfg.augment and fs.spec.kind == "spectrum" else None
-    D = torch.from_numpy(np.asarray(fs.density[tr_fit], np.float32)) if aug is not None else None
+    D = torch.from_numpy(np.asarray(np.stack(dens_fit), np.float32)) if aug is not None else None
     Y = torch.tensor([cls_of[str(v)] for v in fs.labels[tr_fit]], dtype=torch.long, device=dev)
     history: list[dict[str, float]] = []
     start = 0
@@ -397,7 +431,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
 
         epochs_it = bar = tqdm(epochs_it, desc=f"train {cfg.method}", unit="epoch", initial=start, total=cfg.epochs,
                                leave=False)
-    nb = len(X)
+    nb = X.shape[1]
     for epoch in epochs_it:
         model.train()
         g = torch.Generator().manual_seed(cfg.seed * 1000003 + epoch)  # per-epoch order: resumable, deterministic
@@ -408,11 +442,16 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
             b = perm[i:i + cfg.batch_size]
             if b.numel() < 2 and nb > 1:  # BatchNorm needs two samples; skip a lone tail
                 continue
-            xb = X[b]
+            vb = torch.zeros_like(b)  # each row's view: as recorded, or one farther view (its own generator)
+            if views:
+                vb = torch.randint(len(X), (b.numel(),), generator=torch.Generator().manual_seed(
+                    cfg.seed * 32452843 + epoch * 100003 + i)).to(dev)
+            xb = X[vb, b]
             if aug is not None:  # its own generator: the order and dropout streams stay as without it
-                xb = aug(xb, torch.Generator().manual_seed(cfg.seed * 15485863 + epoch * 100003 + i), D[b.cpu()])
+                xb = aug(xb, torch.Generator().manual_seed(cfg.seed * 15485863 + epoch * 100003 + i),
+                         D[vb.cpu(), b.cpu()])
             if M is not None:
-                xb = xb - M[b]
+                xb = xb - M[vb, b]
             logits = model(xb)
             loss = F.cross_entropy(logits, Y[b], label_smoothing=cfg.label_smoothing)
             opt.zero_grad(set_to_none=True)

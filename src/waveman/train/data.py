@@ -27,6 +27,7 @@ import numpy as np
 from ..configio import ConfigError, from_dict, to_dict
 from ..features import table
 from ..features.align import AlignConfig, align
+from ..features.attenuate import attenuate
 from ..features.spectrogram import FeatureConfig, spectrograms, time_resample
 from ..labels import NONE
 
@@ -47,6 +48,7 @@ class _SpecScalars:
     ra_range_m: tuple[float, float] = (0.0, 6.0)
     ra_azimuth_deg: tuple[float, float] = (-70.0, 70.0)
     min_speed_mps: float = 0.05
+    snr_loss_db: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,9 @@ class FeatureSpec(_SpecScalars):
     """How an instance becomes a model input (saved in every bundle).
 
     ``min_frames``: fewer frames make the instance unusable. ``min_speed_mps``: reflections
-    slower than this are left out of the *dynamic* range-angle image.
+    slower than this are left out of the *dynamic* range-angle image. ``snr_loss_db``: the instance
+    as the radar would see it farther away, every reflection this many dB weaker
+    (:func:`waveman.features.attenuate.attenuate`; 0 = as recorded, left out of :meth:`to_dict`).
     """
 
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -70,6 +74,8 @@ class FeatureSpec(_SpecScalars):
         for k in ("ra_time_steps", "ra_range_bins", "ra_azimuth_bins"):
             if getattr(self, k) < 2:
                 raise ConfigError(f"spec.{k}: must be >= 2, got {getattr(self, k)}")
+        if not (np.isfinite(self.snr_loss_db) and self.snr_loss_db >= 0):
+            raise ConfigError(f"spec.snr_loss_db: must be a finite number of dB >= 0, got {self.snr_loss_db}")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -82,8 +88,10 @@ class FeatureSpec(_SpecScalars):
         return self.features.channels if self.kind == "spectrum" else ("DRAI",)
 
     def to_dict(self) -> dict[str, Any]:
-        scalars = {k: getattr(self, k) for k in _SpecScalars.__dataclass_fields__}
-        return {**to_dict(_SpecScalars(**scalars)), "features": self.features.to_dict(), "align": self.align.to_dict()}
+        scalars = to_dict(_SpecScalars(**{k: getattr(self, k) for k in _SpecScalars.__dataclass_fields__}))
+        if not self.snr_loss_db:  # the specs (and cache keys) of the recorded instances stay as they were
+            del scalars["snr_loss_db"]
+        return {**scalars, "features": self.features.to_dict(), "align": self.align.to_dict()}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], section: str = "spec") -> "FeatureSpec":
@@ -171,6 +179,12 @@ def featurize(frames: Sequence, spec: FeatureSpec) -> Featurized:
         n = len(frames)
     except TypeError:
         return Featurized(zeros, False, f"not a frame sequence ({type(frames).__name__})", None, 0.0)
+    if spec.snr_loss_db and n:
+        try:
+            frames = attenuate(frames, spec.snr_loss_db)
+        except (AttributeError, TypeError, ValueError) as exc:  # not PointCloud frames
+            return Featurized(zeros, False, f"bad instance: {exc}", None, 0.0)
+        n = len(frames)
     if n < spec.min_frames:
         return Featurized(zeros, False, f"{n} frames, need at least {spec.min_frames}", None, 0.0)
     try:
