@@ -240,24 +240,29 @@ def test_a_dropout_range_reaches_the_augmented_methods_only_and_names_the_sectio
         in docs.read_text()
 
 
-def test_farther_views_reach_the_augmented_methods_only_and_name_the_section(small_folder, tmp_path, monkeypatch):
+def test_farther_and_turned_views_reach_the_augmented_methods_only_and_name_the_section(small_folder, tmp_path, monkeypatch):
     seen = _record_fit(monkeypatch)
     from waveman.configio import ConfigError
-    _rejected_before_any_work(small_folder, tmp_path, seen, "far_views", (
+    _rejected_before_any_work(small_folder, tmp_path, seen, "_views", (
         ({"far_views": [6.0]}, ValueError),  # plain training shows the instances as recorded
-        ({"training": "augmented", "far_views": [-6.0]}, ConfigError)))
+        ({"training": "augmented", "far_views": [-6.0]}, ConfigError),
+        ({"yaw_views": [20.0]}, ValueError), ({"training": "augmented", "yaw_views": [120.0]}, ConfigError)))
     out, docs = tmp_path / "cd", tmp_path / "results.md"
     res = cd.cross_distance(small_folder, small_folder, out, train_distances=[1.2], test_distances=[3.0],
-                            holdout_users=["810"], training="augmented", far_views=[6.0, 3.0], docs=docs, **FAST)
-    assert seen["baseline"] is None and seen["ours"].far_views_db == (3.0, 6.0)
-    assert res["far_views_db"] == [3.0, 6.0]
+                            holdout_users=["810"], training="augmented", far_views=[6.0, 3.0], yaw_views=[20.0],
+                            docs=docs, **FAST)
+    assert seen["baseline"] is None
+    assert seen["ours"].far_views_db == (3.0, 6.0) and seen["ours"].yaw_views_deg == (-20.0, 20.0)
+    assert res["far_views_db"] == [3.0, 6.0] and res["yaw_views_deg"] == [20.0]
     job = json.loads((out / "jobs" / "ours__s0__fixed" / "result.json").read_text())
     assert job["settings"]["train"]["far_views_db"] == [3.0, 6.0]
-    # the parent featurised each view once, for the jobs: the recorded features and two views of each method's
-    # spec, of which the raw baseline uses the recorded ones only
-    assert len(list((out / "features").glob("*.npz"))) == 4
-    assert "Farther views" in (out / "report.md").read_text()
-    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_augmented_keep-trailing_far-3-6db -->" \
+    assert job["settings"]["train"]["yaw_views_deg"] == [-20.0, 20.0]
+    # the parent featurised each view once, for the jobs: the recorded features of both methods and four
+    # views of the aligned one (the raw baseline uses the recorded ones only)
+    assert len(list((out / "features").glob("*.npz"))) == 6
+    report = (out / "report.md").read_text()
+    assert "Farther views" in report and "Turned views" in report
+    assert "<!-- section:cross_distance_holdout-810_train1.2m_test3m_augmented_keep-trailing_far-3-6db_yaw-20deg -->" \
         in docs.read_text()
 
 

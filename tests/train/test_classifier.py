@@ -125,13 +125,17 @@ def test_preset_epochs_hold_unless_overridden(features):
 
 # -- farther views of the training instances (TrainConfig.far_views_db) ------------------------------
 
-def test_far_views_are_checked_and_left_out_of_the_config_when_off():
+def test_views_are_checked_and_left_out_of_the_config_when_off():
     from waveman.configio import ConfigError
 
     for bad in ([-3.0], [0.0], [float("nan")], [6.0, 6.0], [True]):
         with pytest.raises(ConfigError, match="far_views_db"):
             TrainConfig.for_method("ours", far_views_db=bad)
     assert "far_views_db" not in TrainConfig.for_method("ours").to_dict()
+    for bad in ([0.0], [95.0], [15.0, 15.0]):
+        with pytest.raises(ConfigError, match="yaw_views_deg"):
+            TrainConfig.for_method("ours", yaw_views_deg=bad)
+    assert "yaw_views_deg" not in TrainConfig.for_method("ours").to_dict()
     cfg = TrainConfig.for_method("ours", far_views_db=[3.0, 6.0])
     assert cfg.to_dict()["far_views_db"] == [3.0, 6.0] and TrainConfig.from_dict(cfg.to_dict()) == cfg
 

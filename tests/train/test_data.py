@@ -84,7 +84,7 @@ def test_the_feature_cache_is_written_even_when_the_features_come_from_the_memo(
     assert not list(tmp_path.glob("*/*.tmp.npz"))
 
 
-def test_a_farther_view_is_a_spec_field_that_the_recorded_specs_do_not_carry():
+def test_farther_and_turned_views_are_spec_fields_that_the_recorded_specs_do_not_carry():
     from dataclasses import replace
 
     spec = method_spec("ours")
@@ -101,3 +101,10 @@ def test_a_farther_view_is_a_spec_field_that_the_recorded_specs_do_not_carry():
     near, seen_far = featurize(frames, spec), featurize(frames, replace(spec, snr_loss_db=2.0))
     assert near.usable and seen_far.usable and seen_far.density < 0.8 * near.density
     assert not featurize(frames, replace(spec, snr_loss_db=60.0)).usable  # nothing left above the threshold
+    assert "yaw_deg" not in spec.to_dict() and replace(spec, yaw_deg=0.0).key() == spec.key()
+    with pytest.raises(ConfigError, match="yaw_deg"):
+        replace(spec, yaw_deg=91.0)
+    turned = featurize(frames, replace(spec, yaw_deg=90.0)).x  # x and depth swap (their windows are alike)
+    ch = list(spec.features.channels)
+    np.testing.assert_allclose(turned[ch.index("DT")], near.x[ch.index("DT")])  # the Doppler as measured
+    assert not np.allclose(turned[ch.index("XT")], near.x[ch.index("XT")])

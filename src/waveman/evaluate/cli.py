@@ -76,6 +76,10 @@ def register(subparsers) -> None:
                     help="with --training augmented: the augmented methods also train on their instances as the "
                          "radar would see them farther away, every reflection DB weaker (e.g. 4,8,12; 40 log10(R'/R), "
                          "waveman.features.attenuate)")
+    cd.add_argument("--yaw-views", type=_floats, default=[], metavar="DEG,DEG,...",
+                    help="with --training augmented: the augmented methods also train on their instances turned by "
+                         "plus and minus each angle about their vertical axis, as if made facing off the radar's axis "
+                         "(e.g. 15,30; waveman.features.align.turn)")
     cd.add_argument("--adapt", choices=("none", "session", "self", "self-pooled", "co-pooled"), default="none",
                     help="session: test with unsupervised per-session adaptation (session centring + AdaBN, "
                          "waveman.train.adapt); self: the same plus self-training on each session's balanced, "
@@ -143,7 +147,7 @@ def _cross_distance(args) -> int:
                    self_train={"self_train_keep": args.self_train_keep, "self_train_epochs": args.self_train_epochs},
                    propagate=args.propagate, members=args.members, augment_keep=args.augment_keep,
                    unlabelled_distances=args.unlabelled_distances, brightness_split=args.brightness_split,
-                   far_views=args.far_views,
+                   far_views=args.far_views, yaw_views=args.yaw_views,
                    workers=(os.cpu_count() or 1) if args.workers is None else args.workers)
     print(f"wrote {args.out}/results.json and {args.out}/report.md")
     return 0

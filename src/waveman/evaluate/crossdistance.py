@@ -38,7 +38,7 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
 ``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
 options given), ``propagate``, ``members``, ``augment_keep``, ``unlabelled_distances`` and
-``far_views_db``; a method
+``far_views_db``, ``yaw_views_deg``; a method
 block holds ``unlabelled`` where there are unlabelled rows. Accuracies are fractions in [0, 1].
 
 ``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
@@ -117,7 +117,8 @@ def is_aligned(method: str) -> bool:
 
 def train_options(method: str, training: str = "plain", adapt: str = "none",
                   self_train: dict[str, Any] | None = None, propagate: int = 0,
-                  augment_keep: Sequence[float] | None = None, far_views: Sequence[float] = ()) -> dict[str, Any]:
+                  augment_keep: Sequence[float] | None = None, far_views: Sequence[float] = (),
+                  yaw_views: Sequence[float] = ()) -> dict[str, Any]:
     """The TrainConfig overrides the cross-distance evaluation uses for ``method`` (a protocol variant).
 
     ``training="augmented"`` applies the base method's :data:`MHOMEGES_TRAIN` options, so the
@@ -133,7 +134,9 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
     probability of the augmented methods instead of :data:`MHOMEGES_TRAIN`'s (how sparse a cloud
     the training shows, :class:`waveman.train.augment.AugmentConfig`). ``far_views`` (dB): with
     ``training="augmented"``, the augmented methods also train on their instances as the radar would see
-    them farther away, every reflection that many dB weaker (``TrainConfig.far_views_db``)."""
+    them farther away, every reflection that many dB weaker (``TrainConfig.far_views_db``). ``yaw_views``
+    (degrees): the same with the instances turned by plus and minus each angle about their vertical axis
+    (``TrainConfig.yaw_views_deg``)."""
     from ..train.adapt import ADAPT_MODES, SELF_TRAINING_MODES
 
     base, _ = variant(method)
@@ -149,11 +152,12 @@ def train_options(method: str, training: str = "plain", adapt: str = "none",
             raise ValueError(f"augment_keep: need (low, high), got {list(augment_keep)}")
         if "augment" in opts:  # the raw methods train plainly
             opts["augment"] = {**opts["augment"], "keep": list(augment_keep)}
-    if len(far_views):
-        if training != "augmented":
-            raise ValueError(f"far_views goes with training='augmented', not {training!r}")
-        if "augment" in opts:
-            opts["far_views_db"] = [float(v) for v in far_views]
+    for key, views in (("far_views_db", [float(v) for v in far_views]),
+                       ("yaw_views_deg", sorted({s * float(v) for v in yaw_views for s in (-1, 1)}))):
+        if views and training != "augmented":
+            raise ValueError(f"{key.rsplit('_', 1)[0]} goes with training='augmented', not {training!r}")
+        if views and "augment" in opts:
+            opts[key] = views
     if adapt == "co-pooled":  # the raw pipeline is the teacher: it self-trains on its own answers
         opts["adapt"] = "co-pooled" if is_aligned(method) else "self-pooled"
     elif adapt != "none":
@@ -358,7 +362,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                    self_train: dict[str, Any] | None = None, workers: int = 1, propagate: int = 0,
                    members: int = 1, augment_keep: Sequence[float] | None = None,
                    unlabelled_distances: Sequence[float] = (),
-                   brightness_split: Sequence[str] | None = None, far_views: Sequence[float] = ()) -> dict[str, Any]:
+                   brightness_split: Sequence[str] | None = None, far_views: Sequence[float] = (),
+                   yaw_views: Sequence[float] = ()) -> dict[str, Any]:
     """Run (or resume) the cross-distance evaluation; writes ``out``/results.json and report.md.
 
     ``training``: ``"plain"`` (default) trains with the preset alone, ``"augmented"`` each method
@@ -371,7 +376,8 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     neighbours of the smoothing of every session's answers (:func:`train_options`; 0 = off).
     ``augment_keep``: the point-dropout range of the augmented training (:func:`train_options`).
     ``far_views`` (dB): the augmented training also shows its instances as seen farther away
-    (:func:`train_options`, :mod:`waveman.features.attenuate`).
+    (:func:`train_options`, :mod:`waveman.features.attenuate`); ``yaw_views`` (degrees): turned by plus
+    and minus each angle (:func:`waveman.features.align.turn`).
     ``unlabelled_distances``: the test folder's recordings at these distances join the pooled adaptation,
     unlabelled and unscored (module docstring; needs ``adapt="self-pooled"`` or ``"co-pooled"``).
     ``brightness_split``: (brighter, dimmer), two gestures whose saved answers are re-weighted within
@@ -395,10 +401,10 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
         raise ValueError(f"members: must be an integer >= 1, got {members!r}")
     self_train = {k: v for k, v in (self_train or {}).items() if v is not None}
     augment_keep = None if augment_keep is None else [float(v) for v in augment_keep]
-    far_views = sorted(float(v) for v in far_views)
-    options = {m: train_options(m, training, adapt, self_train, propagate, augment_keep, far_views)
+    far_views, yaw_views = sorted(float(v) for v in far_views), sorted(float(v) for v in yaw_views)
+    options = {m: train_options(m, training, adapt, self_train, propagate, augment_keep, far_views, yaw_views)
                for m in methods}  # bad options fail here
-    if self_train or propagate or augment_keep or far_views:
+    if self_train or propagate or augment_keep or far_views or yaw_views:
         for m in methods:
             train_config(variant(m)[0], preset, epochs, 0, options[m])  # a bad value: ConfigError
     unlabelled_distances = sorted(float(v) for v in unlabelled_distances)
@@ -477,7 +483,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
                                "aligned_channels": list(aligned_channels), "self_train": self_train,
                                "propagate": int(propagate), "members": members, "augment_keep": augment_keep,
                                "unlabelled_distances": unlabelled_distances, "far_views_db": far_views,
-                               "brightness_split": None}
+                               "yaw_views_deg": yaw_views, "brightness_split": None}
     from .report import machine
 
     results["machine"] = machine()
@@ -489,8 +495,10 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for method in methods:
         base, switches = variant(method)
         specs[method] = spec = mhomeges_spec(base, aligned_channels)
-        for loss in [0.0, *options[method].get("far_views_db", [])]:  # the jobs read this cache
-            extract_features(ds, replace(spec, snr_loss_db=loss), cache_dir=out / "features", progress=progress)
+        views = ([spec] + [replace(spec, snr_loss_db=v) for v in options[method].get("far_views_db", [])]
+                 + [replace(spec, yaw_deg=v) for v in options[method].get("yaw_views_deg", [])])
+        for view in views:  # the jobs read this cache
+            extract_features(ds, view, cache_dir=out / "features", progress=progress)
         for seed in seeds:
             for fold, (f_train, f_test) in enumerate(folds):
                 tr, _ = splits(ds.meta, f_train, f_test, holdout_users, unlabelled_distances)
@@ -569,7 +577,7 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     if docs:
         section = docs_section(methods, holdout_users, leave_one_distance_out, adapt, training, train_distances,
                                test_distances, keep_trailing, aligned_channels, self_train, propagate, members,
-                               augment_keep, unlabelled_distances, split, far_views)
+                               augment_keep, unlabelled_distances, split, far_views, yaw_views)
         write_docs(docs, section, results, [], out)
     return results
 
@@ -686,7 +694,7 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
                  aligned_channels: Sequence[str] = ALIGNED_CHANNELS, self_train: dict[str, Any] | None = None,
                  propagate: int = 0, members: int = 1, augment_keep: Sequence[float] | None = None,
                  unlabelled_distances: Sequence[float] = (), brightness_split: Sequence[str] | None = None,
-                 far_views: Sequence[float] = ()) -> str:
+                 far_views: Sequence[float] = (), yaw_views: Sequence[float] = ()) -> str:
     """The docs/results.md section a run writes: one per split (held-out participants other than
     :data:`HOLDOUT_USERS` are named, ``cross_distance_holdout-806-810``), adaptation, training, distances other
     than the default ones (``_train<lo>-<hi>m``, ``_test<lo>-<hi>m`` or ``_test<d>m``), for runs of
@@ -696,7 +704,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
     (``_propagate-k5``), for ensembles (``_members-3``) and for a point-dropout range of the augmented
     training other than :data:`MHOMEGES_TRAIN`'s (``_dropout-0.1-1``) and for unlabelled distances in the
     adaptation (``_unlabelled1.8-2.4m``) and for a brightness split (``_split-lift-up``) and for farther
-    views in training (``_far-4-8-12db``), so runs never overwrite each other's tables."""
+    or turned views in training (``_far-3-6-9db``, ``_yaw-15-30deg``), so runs never overwrite each other's
+    tables."""
     from .protocol import ABLATION_ROWS
 
     users = sorted(str(u).lstrip("Uu") for u in holdout_users)
@@ -717,7 +726,8 @@ def docs_section(methods: Sequence[str], holdout_users: Sequence[str], leave_one
             + (f"_unlabelled{_key(min(unlabelled_distances))}" + (f"-{_key(max(unlabelled_distances))}m"
                if len(unlabelled_distances) > 1 else "m") if len(unlabelled_distances) else "")
             + ("" if brightness_split is None else "_split-" + "-".join(brightness_split))
-            + ("_far-" + "-".join(f"{v:g}" for v in far_views) + "db" if len(far_views) else ""))
+            + ("_far-" + "-".join(f"{v:g}" for v in far_views) + "db" if len(far_views) else "")
+            + ("_yaw-" + "-".join(f"{v:g}" for v in yaw_views) + "deg" if len(yaw_views) else ""))
 
 
 def _self_train_tag(self_train: dict[str, Any] | None) -> str:
@@ -821,6 +831,11 @@ def markdown(res: dict[str, Any]) -> str:
               "see it with every reflection " + ", ".join(f"{v:g}" for v in res["far_views_db"])
               + " dB weaker (40 log10(R'/R) of the radar equation): the points under the instance's lowest SNR "
               "are dropped, and the empty frames at its ends cut.", ""]
+    if res.get("yaw_views_deg"):
+        L += [f"Turned views (`yaw_views_deg`, `waveman.features.align.turn`): the augmented methods train on "
+              "every instance, at random and with equal odds among all views, as recorded or turned about its "
+              "vertical axis by " + ", ".join(f"+-{v:g}" for v in res["yaw_views_deg"]) + " degrees, as if made "
+              "facing off the radar's axis (positions turned; the radial velocities as measured).", ""]
     bs = res.get("brightness_split")
     if bs:
         L += [f"Brightness split (`brightness_split={bs['pair']}`, `waveman.evaluate.brightness`): in "

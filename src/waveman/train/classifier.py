@@ -91,11 +91,13 @@ class TrainConfig:
     #: (:func:`waveman.train.adapt.propagate`); 0 = off. Left out of ``to_dict`` at their defaults.
     propagate_k: int = 0
     propagate_alpha: float = PROPAGATE_ALPHA
-    #: Farther views of the training instances: each training row is shown, at random and with equal
-    #: odds, as recorded or as the radar would see it with every reflection this many dB weaker
-    #: (:func:`waveman.features.attenuate.attenuate`; the radar equation's 40 log10(R'/R)). They are
-    #: featurised from the dataset's point clouds. Empty = off, left out of ``to_dict``.
+    #: Views of the training instances, featurised from the dataset's point clouds: each training row is
+    #: shown, at random and with equal odds, as recorded or as one of its views. Farther views: every
+    #: reflection this many dB weaker (:func:`waveman.features.attenuate.attenuate`; the radar equation's
+    #: 40 log10(R'/R)). Turned views: as if made facing this many degrees off the radar's axis
+    #: (``FeatureSpec.yaw_deg``, :func:`waveman.features.align.turn`). Empty = off, left out of ``to_dict``.
     far_views_db: tuple[float, ...] = ()
+    yaw_views_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -130,11 +132,13 @@ class TrainConfig:
                               f"mode ({' | '.join(m for m in ADAPT_MODES if m != 'none')}), not adapt='none'")
         if not 0.0 < self.propagate_alpha < 1.0:
             raise ConfigError(f"train.propagate_alpha: must be in (0, 1), got {self.propagate_alpha}")
-        views = list(self.far_views_db)
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0 for v in views) \
-                or len(set(views)) != len(views):
-            raise ConfigError(f"train.far_views_db: distinct finite losses in dB > 0, got {views}")
-        object.__setattr__(self, "far_views_db", tuple(float(v) for v in views))  # a list from JSON or TOML
+        for k, what, ok in (("far_views_db", "losses in dB > 0", lambda v: v > 0),
+                            ("yaw_views_deg", "angles in degrees, non-zero, within +-90", lambda v: 0 < abs(v) <= 90)):
+            views = list(getattr(self, k))
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and ok(v)
+                       for v in views) or len(set(views)) != len(views):
+                raise ConfigError(f"train.{k}: distinct finite {what}, got {views}")
+            object.__setattr__(self, k, tuple(float(v) for v in views))  # a list from JSON or TOML
 
     @classmethod
     def for_method(cls, method: str, **overrides: Any) -> "TrainConfig":
@@ -153,7 +157,8 @@ class TrainConfig:
         d = to_dict(self)
         for k, default in (("augment", {}), ("label_smoothing", 0.0), ("adapt", "none"),
                            ("self_train_keep", SELF_TRAIN_KEEP), ("self_train_epochs", SELF_TRAIN_EPOCHS),
-                           ("propagate_k", 0), ("propagate_alpha", PROPAGATE_ALPHA), ("far_views_db", [])):
+                           ("propagate_k", 0), ("propagate_alpha", PROPAGATE_ALPHA), ("far_views_db", []),
+                           ("yaw_views_deg", [])):
             if d[k] == default:
                 del d[k]
         return d
@@ -277,18 +282,19 @@ def _referenced(fs: FeatureSet, sessions) -> FeatureSet:
     return replace(fs, x=x)
 
 
-def _far_views(fs: FeatureSet, cfg: "TrainConfig", sessions, cache_dir, progress: bool) -> list[FeatureSet]:
-    """The FeatureSets of ``cfg.far_views_db``: the rows of ``fs`` featurised from its dataset with
-    every reflection that many dB weaker (``FeatureSpec.snr_loss_db``), referenced like ``fs``."""
-    if not cfg.far_views_db:
+def _views(fs: FeatureSet, cfg: "TrainConfig", sessions, cache_dir, progress: bool) -> list[FeatureSet]:
+    """The FeatureSets of ``cfg.far_views_db`` and ``cfg.yaw_views_deg``: the rows of ``fs`` featurised
+    from its dataset with every reflection that many dB weaker (``FeatureSpec.snr_loss_db``) or turned
+    that far (``FeatureSpec.yaw_deg``), referenced like ``fs``."""
+    specs = ([replace(fs.spec, snr_loss_db=fs.spec.snr_loss_db + d) for d in cfg.far_views_db]
+             + [replace(fs.spec, yaw_deg=a) for a in cfg.yaw_views_deg])
+    if not specs:
         return []
     path = fs.source.get("path")
     if not path:
-        raise ValueError("train.far_views_db: the farther views are made from the point clouds; pass a dataset "
-                         "or its FeatureSet, not bare arrays")
-    return [_referenced(extract_features(path, replace(fs.spec, snr_loss_db=fs.spec.snr_loss_db + float(d)),
-                                         cache_dir=cache_dir, progress=progress), sessions)
-            for d in cfg.far_views_db]
+        raise ValueError("train.far_views_db / yaw_views_deg: the views are made from the point clouds; pass a "
+                         "dataset or its FeatureSet, not bare arrays")
+    return [_referenced(extract_features(path, spec, cache_dir=cache_dir, progress=progress), sessions) for spec in specs]
 
 
 def _check_features(fs: FeatureSet, spec, model_name: str) -> None:
@@ -362,7 +368,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
     sess = session_ids(sessions, n) if cfg.adapt != "none" else None
-    views = _far_views(fs, cfg, sessions, cache_dir, progress)
+    views = _views(fs, cfg, sessions, cache_dir, progress)
     fs = _referenced(fs, sessions)
 
     out = Path(out_dir) if out_dir else None
@@ -396,7 +402,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     torch.manual_seed(cfg.seed)
     model = create(cfg.model, **cfg.model_options(len(classes), fs.spec.shape)).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    # the training rows as recorded, then as each farther view (the recorded row where a view is unusable)
+    # the training rows as recorded, then as each view (the recorded row where a view is unusable)
     xs_fit, dens_fit = [x_all[tr_fit]], [fs.density[tr_fit]]
     for v in views:
         ok = v.usable[tr_fit]
@@ -442,7 +448,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
             b = perm[i:i + cfg.batch_size]
             if b.numel() < 2 and nb > 1:  # BatchNorm needs two samples; skip a lone tail
                 continue
-            vb = torch.zeros_like(b)  # each row's view: as recorded, or one farther view (its own generator)
+            vb = torch.zeros_like(b)  # each row's view: as recorded, or one of the views (its own generator)
             if views:
                 vb = torch.randint(len(X), (b.numel(),), generator=torch.Generator().manual_seed(
                     cfg.seed * 32452843 + epoch * 100003 + i)).to(dev)

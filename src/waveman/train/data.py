@@ -26,7 +26,7 @@ import numpy as np
 
 from ..configio import ConfigError, from_dict, to_dict
 from ..features import table
-from ..features.align import AlignConfig, align
+from ..features.align import AlignConfig, align, turn
 from ..features.attenuate import attenuate
 from ..features.spectrogram import FeatureConfig, spectrograms, time_resample
 from ..labels import NONE
@@ -49,6 +49,7 @@ class _SpecScalars:
     ra_azimuth_deg: tuple[float, float] = (-70.0, 70.0)
     min_speed_mps: float = 0.05
     snr_loss_db: float = 0.0
+    yaw_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,8 @@ class FeatureSpec(_SpecScalars):
     slower than this are left out of the *dynamic* range-angle image. ``snr_loss_db``: the instance
     as the radar would see it farther away, every reflection this many dB weaker
     (:func:`waveman.features.attenuate.attenuate`; 0 = as recorded, left out of :meth:`to_dict`).
+    ``yaw_deg``: the (aligned) instance turned that far about its vertical axis, as if made facing off
+    the radar's axis (:func:`waveman.features.align.turn`; 0 = as recorded, left out of :meth:`to_dict`).
     """
 
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -76,6 +79,8 @@ class FeatureSpec(_SpecScalars):
                 raise ConfigError(f"spec.{k}: must be >= 2, got {getattr(self, k)}")
         if not (np.isfinite(self.snr_loss_db) and self.snr_loss_db >= 0):
             raise ConfigError(f"spec.snr_loss_db: must be a finite number of dB >= 0, got {self.snr_loss_db}")
+        if not (np.isfinite(self.yaw_deg) and abs(self.yaw_deg) <= 90):
+            raise ConfigError(f"spec.yaw_deg: must be a finite angle within +-90 degrees, got {self.yaw_deg}")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -89,8 +94,9 @@ class FeatureSpec(_SpecScalars):
 
     def to_dict(self) -> dict[str, Any]:
         scalars = to_dict(_SpecScalars(**{k: getattr(self, k) for k in _SpecScalars.__dataclass_fields__}))
-        if not self.snr_loss_db:  # the specs (and cache keys) of the recorded instances stay as they were
-            del scalars["snr_loss_db"]
+        for k in ("snr_loss_db", "yaw_deg"):  # the specs (and cache keys) of the recorded instances stay as they were
+            if not scalars[k]:
+                del scalars[k]
         return {**scalars, "features": self.features.to_dict(), "align": self.align.to_dict()}
 
     @classmethod
@@ -192,6 +198,8 @@ def featurize(frames: Sequence, spec: FeatureSpec) -> Featurized:
         density = float(len(aligned.points)) / max(n, 1)
         if not aligned.usable:
             return Featurized(zeros, False, aligned.reason, aligned.user, density)
+        if spec.yaw_deg:
+            turn(aligned.points, np.radians(spec.yaw_deg))
         if spec.kind == "spectrum":
             x = spectrograms(aligned, spec.features)
         else:
