@@ -240,7 +240,8 @@ def test_a_dropout_range_reaches_the_augmented_methods_only_and_names_the_sectio
         in docs.read_text()
 
 
-def test_farther_and_turned_views_reach_the_augmented_methods_only_and_name_the_section(small_folder, tmp_path, monkeypatch):
+def test_farther_and_turned_views_reach_the_augmented_methods_only_and_name_the_section(small_folder, tmp_path,
+                                                                                       monkeypatch):
     seen = _record_fit(monkeypatch)
     from waveman.configio import ConfigError
     _rejected_before_any_work(small_folder, tmp_path, seen, "_views", (

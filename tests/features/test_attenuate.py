@@ -40,7 +40,8 @@ def test_the_dim_points_go_under_the_threshold_and_the_dim_ends_are_cut():
     assert attenuate(frames, 40.0) == []  # nothing is left
     same = attenuate(frames, 0.0)
     assert [len(f) for f in same] == [len(f) for f in frames]
-    assert [len(f) for f in attenuate(frames, 6.0, floor_db=0.0)] == [2, 0, 1, 1]  # 0 dB: what was recorded at 6 dB or more
+    # a threshold of 0 dB keeps what was recorded at 6 dB or more
+    assert [len(f) for f in attenuate(frames, 6.0, floor_db=0.0)] == [2, 0, 1, 1]
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf")])

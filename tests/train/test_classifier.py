@@ -123,7 +123,7 @@ def test_preset_epochs_hold_unless_overridden(features):
     assert len(two.history) == 2
 
 
-# -- farther views of the training instances (TrainConfig.far_views_db) ------------------------------
+# -- views of the training instances (TrainConfig.far_views_db, yaw_views_deg) -----------------------
 
 def test_views_are_checked_and_left_out_of_the_config_when_off():
     from waveman.configio import ConfigError

@@ -104,7 +104,7 @@ def test_farther_and_turned_views_are_spec_fields_that_the_recorded_specs_do_not
     assert "yaw_deg" not in spec.to_dict() and replace(spec, yaw_deg=0.0).key() == spec.key()
     with pytest.raises(ConfigError, match="yaw_deg"):
         replace(spec, yaw_deg=91.0)
-    turned = featurize(frames, replace(spec, yaw_deg=90.0)).x  # x and depth swap (their windows are alike)
+    turned = featurize(frames, replace(spec, yaw_deg=90.0)).x  # a quarter turn: the lateral track changes
     ch = list(spec.features.channels)
     np.testing.assert_allclose(turned[ch.index("DT")], near.x[ch.index("DT")])  # the Doppler as measured
     assert not np.allclose(turned[ch.index("XT")], near.x[ch.index("XT")])

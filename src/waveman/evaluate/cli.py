@@ -74,7 +74,7 @@ def register(subparsers) -> None:
                          + ", waveman.evaluate.crossdistance.MHOMEGES_TRAIN)")
     cd.add_argument("--far-views", type=_floats, default=[], metavar="DB,DB,...",
                     help="with --training augmented: the augmented methods also train on their instances as the "
-                         "radar would see them farther away, every reflection DB weaker (e.g. 4,8,12; 40 log10(R'/R), "
+                         "radar would see them farther away, every reflection DB weaker (e.g. 3,6,9; 40 log10(R'/R), "
                          "waveman.features.attenuate)")
     cd.add_argument("--yaw-views", type=_floats, default=[], metavar="DEG,DEG,...",
                     help="with --training augmented: the augmented methods also train on their instances turned by "

@@ -37,9 +37,9 @@ test-distance rows), the groups ``seen_participants``, ``held_out_participants``
 ``per_seed``; ``fusion.<aligned>+<raw>`` the same blocks for the late fusion of two methods of the
 run (:func:`fuse`); beside them ``seeds``, ``dataset`` (path, sha256), ``training``, ``adapt``,
 ``train_options``, ``keep_trailing``, ``aligned_channels``, ``self_train`` (the self-training
-options given), ``propagate``, ``members``, ``augment_keep``, ``unlabelled_distances`` and
-``far_views_db``, ``yaw_views_deg``; a method
-block holds ``unlabelled`` where there are unlabelled rows. Accuracies are fractions in [0, 1].
+options given), ``propagate``, ``members``, ``augment_keep``, ``unlabelled_distances``,
+``far_views_db`` and ``yaw_views_deg``; a method block holds ``unlabelled`` where there are
+unlabelled rows. Accuracies are fractions in [0, 1].
 
 ``members`` > 1: each method's answer for a seed is that of an ensemble (Lakshminarayanan et al.,
 "Simple and scalable predictive uncertainty estimation using deep ensembles", NeurIPS 2017): the
@@ -495,10 +495,10 @@ def cross_distance(train_data: str | Path, test_data: str | Path, out: str | Pat
     for method in methods:
         base, switches = variant(method)
         specs[method] = spec = mhomeges_spec(base, aligned_channels)
-        views = ([spec] + [replace(spec, snr_loss_db=v) for v in options[method].get("far_views_db", [])]
-                 + [replace(spec, yaw_deg=v) for v in options[method].get("yaw_views_deg", [])])
-        for view in views:  # the jobs read this cache
-            extract_features(ds, view, cache_dir=out / "features", progress=progress)
+        view_specs = ([spec] + [replace(spec, snr_loss_db=v) for v in options[method].get("far_views_db", [])]
+                      + [replace(spec, yaw_deg=v) for v in options[method].get("yaw_views_deg", [])])
+        for view_spec in view_specs:  # the jobs read this cache
+            extract_features(ds, view_spec, cache_dir=out / "features", progress=progress)
         for seed in seeds:
             for fold, (f_train, f_test) in enumerate(folds):
                 tr, _ = splits(ds.meta, f_train, f_test, holdout_users, unlabelled_distances)

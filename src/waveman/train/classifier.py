@@ -294,7 +294,8 @@ def _views(fs: FeatureSet, cfg: "TrainConfig", sessions, cache_dir, progress: bo
     if not path:
         raise ValueError("train.far_views_db / yaw_views_deg: the views are made from the point clouds; pass a "
                          "dataset or its FeatureSet, not bare arrays")
-    return [_referenced(extract_features(path, spec, cache_dir=cache_dir, progress=progress), sessions) for spec in specs]
+    return [_referenced(extract_features(path, spec, cache_dir=cache_dir, progress=progress), sessions)
+            for spec in specs]
 
 
 def _check_features(fs: FeatureSet, spec, model_name: str) -> None:
