@@ -23,11 +23,12 @@ thinning ordered by brightness, not a copy of the far recordings.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
 
-from ..radar.pointcloud import FIELDS, PointCloud
+from ..radar.pointcloud import PointCloud
 
 
 def loss_db(range_m: float, farther_m: float) -> float:
@@ -56,10 +57,7 @@ def attenuate(frames: Sequence[PointCloud], loss: float, floor_db: float | None 
     scale = np.float32(10.0 ** (-loss / 20.0))  # amplitude: the square root of the power
     out = []
     for f in frames:
-        keep = f.snr - np.float32(loss) >= np.float32(floor_db) - np.float32(1e-4)
-        g = f.select(keep)
-        out.append(PointCloud(*(getattr(g, k) for k in FIELDS[:4]), g.amplitude * scale,
-                              *(getattr(g, k) for k in FIELDS[5:8]), g.snr - np.float32(loss),
-                              frame_index=f.frame_index, timestamp=f.timestamp))
+        g = f.select(f.snr - np.float32(loss) >= np.float32(floor_db) - np.float32(1e-4))
+        out.append(replace(g, amplitude=g.amplitude * scale, snr=g.snr - np.float32(loss)))
     lit = [i for i, f in enumerate(out) if len(f)]
     return out[lit[0]:lit[-1] + 1] if lit else []
