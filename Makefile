@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: demo test venv bench model browser clean
+.PHONY: demo test venv bench model browser clean bridge cpu-venv
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -41,6 +41,17 @@ model: $(STAMP)
 	test -f data/paper.h5 || OMP_NUM_THREADS=1 $(BIN)/waveman simulate --preset paper --out data/paper.h5 --workers 2 --seed 0
 	OMP_NUM_THREADS=1 $(BIN)/waveman train --data data/paper.h5 --train-positions P1,P2,P3,P4,P5,P6 --method ours \
 		--seed 0 --threads 1 --cache-dir runs/.features --out runs/default --publish src/waveman/assets/default.wvm
+
+# The robot bridge as one file that Python 3.8+ runs with nothing installed (copy it to the robot).
+BRIDGE ?= dist/waveman-robot.pyz
+bridge:
+	PYTHONPATH=src $(PY) -m waveman.robot.pack $(BRIDGE)
+
+# torch's CPU build (PyPI's Linux wheel is the CUDA one), then WaveMan: for a machine without a GPU.
+cpu-venv: | $(BIN)/python
+	$(BIN)/python -m pip install -q torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
+	$(BIN)/python -m pip install -q -e .
+	touch $(STAMP)
 
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done

@@ -27,7 +27,12 @@ from _record import record  # noqa: E402
 from waveman.models import create  # noqa: E402
 from waveman.models.enhancer import CycleGAN, Enhancer  # noqa: E402
 from waveman.pipeline import Pipeline  # noqa: E402
-from waveman.train.data import featurize, method_spec  # noqa: E402
+from waveman.features.featurize import extract_features, featurize  # noqa: E402
+from waveman.features.spec import FeatureSpec  # noqa: E402
+from waveman.methods import method  # noqa: E402
+from waveman.train.config import TrainConfig  # noqa: E402
+from waveman.train.fit import fit  # noqa: E402
+from waveman.train.predict import decide  # noqa: E402
 from waveman.train.enhancer import EnhancerConfig  # noqa: E402
 
 
@@ -45,7 +50,7 @@ def instances(path: str | None, n: int):
 
 
 def build_pipeline(backend: str, onnx_path=None) -> Pipeline:
-    spec = method_spec("ours")
+    spec = method("ours").spec()
     c = EnhancerConfig()
     torch.manual_seed(0)
     mkw = {"num_classes": 6, "in_channels": spec.shape[0], "input_size": spec.shape[1:], "attention": "dbca"}
@@ -134,10 +139,8 @@ def _split(fs, train_positions=("P1", "P3", "P5")):
 
 def reject_study(data: str, epochs: int, threads: int) -> str:
     """Reject motions as an extra class vs a confidence threshold, on the P1,P3,P5 split."""
-    from waveman.train.classifier import TrainConfig, decide, fit
-    from waveman.train.data import extract_features
 
-    fs = extract_features(data, method_spec("ours"))
+    fs = extract_features(data, method("ours").spec())
     tr, te = _split(fs)
     rows = ["| reject handling | threshold | gesture accuracy (unseen P2,P4,P6) | reject rate (unseen) |", "|---|---|---|---|"]
     for rc in (True, False):
@@ -156,12 +159,10 @@ def reject_study(data: str, epochs: int, threads: int) -> str:
 
 def size_study(data: str, epochs: int, threads: int, rows_n: int = 3) -> str:
     """What the CPU-sized GestureNet costs in accuracy against a wider one (and a 64-bin input)."""
-    from waveman.train.classifier import TrainConfig, fit
-    from waveman.train.data import FeatureSpec, extract_features
 
     rows = ["| model | input | params | train samples/s | unseen accuracy (P2,P4,P6) | seen accuracy (P1,P3,P5 held-out reps) |",
             "|---|---|---|---|---|---|"]
-    base = method_spec("ours")
+    base = method("ours").spec()
     big_in = FeatureSpec(features=base.features.replace(bins=64, time_steps=64), align=base.align)
     for label, spec, kw in (("GestureNet 16/32/64, fc 64 (shipped)", base, {}),
                             ("GestureNet 32/64/128, fc 128", base, {"widths": [32, 64, 128], "hidden": 128}),

@@ -107,5 +107,30 @@ def read_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such file") from None
+    except OSError as exc:  # a folder, no permission
+        raise ConfigError(f"{p}: cannot read ({exc.strerror or type(exc).__name__})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+
+
+def _toml_value(key: str, v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(key, x) for x in v) + "]"
+    raise ConfigError(f"{key}: cannot write a {type(v).__name__} to TOML")
+
+
+def write_toml(path: str | Path, data: dict[str, Any]) -> Path:
+    """Write a flat table of strings, numbers, booleans and lists as TOML (what :func:`read_toml`
+    reads back to the same values), atomically."""
+    p = Path(path)
+    text = "".join(f"{k} = {_toml_value(k, v)}\n" for k, v in data.items())
+    tmp = p.with_name(f".{p.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(p)
+    return p

@@ -1,6 +1,7 @@
 """Label vocabulary shared by the simulator, the models and the robot link.
 
-Pure Python on purpose: the robot bridge imports it and must not pull numpy or torch.
+Pure Python, with no dependency of its own (the robot bridge keeps its own copy of the gesture
+names, checked equal to these by a test).
 """
 
 #: The five interaction gestures of the paper's protocol (Section V-A), in label order.

@@ -22,23 +22,31 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
+import logging
+import os
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
 
+from . import __version__
+from .features.featurize import featurize
+from .features.spec import FeatureSpec
+from .io.bundle_info import FORMAT, BundleError, load_raw
 from .labels import NONE
+from .models.enhancer import Enhancer
+from .models.registry import create
 
-FORMAT = "waveman-bundle"
+log = logging.getLogger(__name__)
+
 FORMAT_VERSION = 1
 DEFAULT_BUNDLE = "default.wvm"
-
-
-class BundleError(ValueError):
-    """A .wvm file is missing, corrupt, not a WaveMan bundle, or from a newer WaveMan."""
 
 
 @dataclass
@@ -64,8 +72,6 @@ class _Graph:
 
     @staticmethod
     def build(model, enhancer):
-        import torch
-
         class Graph(torch.nn.Module):
             def __init__(self):
                 super().__init__()
@@ -115,8 +121,6 @@ class Pipeline:
         x = np.ascontiguousarray(x, dtype=np.float32)
         if self._ort is not None:
             return self._ort.run(None, {"input": x})[0]
-        import torch
-
         if self.num_threads:
             torch.set_num_threads(self.num_threads)
         with torch.inference_mode():
@@ -137,8 +141,6 @@ class Pipeline:
         return self.predict_batch([frames])[0]
 
     def predict_batch(self, instances: Sequence) -> list[Prediction]:
-        from .train.data import featurize
-
         feats = [featurize(frames, self.spec) for frames in instances]
         ok = [i for i, f in enumerate(feats) if f.usable]
         out: list[Prediction | None] = [None] * len(feats)
@@ -159,23 +161,35 @@ class Pipeline:
 
     # -- ONNX -------------------------------------------------------------------------------------
     def export_onnx(self, path: str | Path | None = None, opset: int = 17) -> bytes:
-        """Enhancer + classifier + softmax as one ONNX graph (input ``input`` (N, *shape), output ``prob``)."""
-        import torch
+        """Enhancer + classifier + softmax as one ONNX graph (input ``input`` (N, *shape), output ``prob``).
 
+        The model's ``metadata_props`` say what it is to any ONNX tool: ``classes`` (JSON list,
+        the order of ``prob``), ``input_spec`` (the FeatureSpec as JSON), ``input_shape`` (JSON,
+        ``"batch"`` first), ``model_name``, ``confidence_threshold`` and ``provenance`` (JSON:
+        the WaveMan version and the bundle's training metadata).
+        """
         buf = io.BytesIO()
         dummy = torch.zeros(1, *self.spec.shape)
         torch.onnx.export(self._graph, (dummy,), buf, input_names=["input"], output_names=["prob"],
                           dynamic_axes={"input": {0: "batch"}, "prob": {0: "batch"}}, opset_version=opset,
                           dynamo=False)
-        data = buf.getvalue()
+        graph = onnx.load_from_string(buf.getvalue())
+        onnx.helper.set_model_props(graph, {
+            "classes": json.dumps(list(self.classes)),
+            "input_spec": json.dumps(self.spec.to_dict()),
+            "input_shape": json.dumps(["batch", *[int(n) for n in self.spec.shape]]),
+            "model_name": self.model_name,
+            "confidence_threshold": repr(float(self.confidence_threshold)),
+            "provenance": json.dumps({"producer": f"waveman {__version__}", "metadata": self.metadata},
+                                     default=_json_default),
+        })
+        data = graph.SerializeToString()
         if path is not None:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
             Path(path).write_bytes(data)
         return data
 
     def _onnx_session(self, onnx_path):
-        import onnxruntime as ort
-
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(self.num_threads or 1)
         opts.inter_op_num_threads = 1
@@ -194,10 +208,6 @@ class Pipeline:
 
     def save(self, path: str | Path) -> Path:
         """Write the one-file bundle atomically."""
-        import os
-
-        import torch
-
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp")
@@ -209,29 +219,14 @@ class Pipeline:
     def load(cls, path: str | Path, backend: str = "torch", num_threads: int | None = None,
              onnx_path: str | Path | None = None) -> "Pipeline":
         """Read a ``.wvm`` bundle; BundleError if it is missing, corrupt or of a newer format."""
-        import pickle
-
-        import torch
-
         path = Path(path)
-        if not path.is_file():
-            raise BundleError(f"{path}: no such model bundle")
-        try:
-            b = torch.load(path, weights_only=True, map_location="cpu")
-        except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
-            raise BundleError(f"{path}: not a readable WaveMan bundle ({type(exc).__name__}: {str(exc)[:200]})") from None
-        if not isinstance(b, dict) or b.get("format") != FORMAT:
-            raise BundleError(f"{path}: not a WaveMan model bundle")
+        b = load_raw(path)
         version = b.get("format_version")
         if not isinstance(version, int):
             raise BundleError(f"{path}: bundle has no format_version")
         if version > FORMAT_VERSION:
             raise BundleError(f"{path}: bundle format {version} was written by a newer WaveMan; "
                               f"this version reads format <= {FORMAT_VERSION}")
-        from .models.enhancer import Enhancer
-        from .models.registry import create
-        from .train.data import FeatureSpec
-
         try:
             spec = FeatureSpec.from_dict(json.loads(b["spec_json"]))
             classes = json.loads(b["classes_json"])
@@ -273,3 +268,24 @@ def _json_default(v):
     if isinstance(v, Path):
         return str(v)
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
+
+
+def load_pipeline(model: str | Path | None, threads: int = 1, backend: str = "onnx") -> Pipeline:
+    """The model bundle ``model`` (default: the bundled one) for the runtime. ``onnx`` runs the same
+    graph through onnxruntime, several times faster per segment than torch on a CPU; if the export
+    fails the torch backend is used and a warning says so."""
+    def load(b: str) -> Pipeline:
+        return Pipeline.load(model, num_threads=threads, backend=b) if model else \
+            Pipeline.default(num_threads=threads, backend=b)
+
+    if backend == "torch":
+        return load("torch")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the exporter's tracing chatter
+            return load(backend)
+    except (BundleError, FileNotFoundError):
+        raise
+    except Exception as exc:  # an export the ONNX converter cannot handle: same model on torch
+        log.warning("waveman: onnx backend unavailable (%s: %s); using torch", type(exc).__name__, str(exc)[:120])
+        return load("torch")

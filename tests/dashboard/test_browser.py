@@ -260,3 +260,155 @@ def test_sim_source_points_and_decision_within_3_s_of_the_first_gesture(browser,
         page.close()
         assert not console.errors, console.errors
         assert not errors.records, errors.messages()
+
+
+# ---------- the engineer's views: axes, colour bars, trail, range-Doppler, links ----------
+
+PIXEL = """([id, x, y]) => {
+    const c = document.getElementById(id), d = c.getContext('2d').getImageData(Math.round(x), Math.round(y), 1, 1).data;
+    return [d[0], d[1], d[2]]; }"""
+
+
+def test_axes_and_colour_bars_show_the_configured_ranges_and_the_range_doppler_map_real_data(browser, tmp_path):
+    from types import SimpleNamespace
+
+    from waveman.dashboard.live import FeatureView
+    from waveman.dashboard.rangedoppler import RangeDopplerConfig
+    from waveman.features.spectrogram import FeatureConfig
+
+    fc = FeatureConfig(velocity_mps=(-2.0, 2.0), x_m=(-0.8, 0.8), z_m=(-0.5, 0.5))
+    features = FeatureView.for_pipeline(SimpleNamespace(spec=SimpleNamespace(features=fc)))
+    rd = RangeDopplerConfig(max_range_m=5.0, max_velocity_mps=3.0, range_bins=50, velocity_bins=30)
+    src = ScriptedSource(events=[(0.8, 1.0)], distance_m=3.0)  # on boresight: the stand-in's torso is still
+    with running(standin_dashboard(source=src, features=features, tmp_path=tmp_path, range_doppler=rd)) \
+            as (base, dash, errors):
+        page, console = open_page(browser, base)
+        page.wait_for_function("window.waveman.stats.decisions > 0 && window.waveman.labels['spec-raw-0']",
+                               timeout=6000)
+        labels = page.evaluate("window.waveman.labels")
+        # the range-Doppler view: Doppler -3..3 m/s across, range 0..5 m up, a log colour bar of counts
+        ends = lambda ticks: (float(ticks[0]), float(ticks[-1]))  # noqa: E731
+        assert ends(labels["rd"]["x"]) == (-3.0, 3.0) and ends(labels["rd"]["y"]) == (0.0, 5.0), labels["rd"]
+        assert labels["rd"]["xTitle"] == "Doppler velocity (m/s)" and labels["rd"]["yTitle"] == "range (m)"
+        assert labels["rd"]["barTitle"] == "points per cell" and labels["rd"]["bar"][:3] == ["0", "1", "3"]
+        # the spectrograms: each channel's configured bin range, in its unit, over the segment's time in s
+        for kind in ("raw", "aligned"):
+            for c, (title, lo, hi) in enumerate([("Doppler (m/s)", -2.0, 2.0), ("x (m)", -0.8, 0.8),
+                                                 ("z (m)", -0.5, 0.5)]):
+                lab = labels[f"spec-{kind}-{c}"]
+                assert (lab["yTitle"], *ends(lab["y"])) == (title, lo, hi), lab
+                assert lab["xTitle"] == "time (s)" and lab["x"][0].strip("0.") == "" and lab["barTitle"] == "weight"
+        d = page.evaluate("window.waveman.decision")
+        duration_s = d["spec"]["raw"]["duration_s"]
+        assert abs(duration_s - d["frames"] * 0.05) < 1e-6  # frames x the stand-in's 50 ms
+        assert float(labels["spec-raw-0"]["x"][-1]) <= duration_s < float(labels["spec-raw-0"]["x"][-1]) + 0.5
+        assert labels["spec-raw-0"]["bar"][0] == "0.00" and labels["spec-raw-0"]["bar"][-1] == "1.00"
+        assert labels["topdown"]["xTitle"] == "x (m)" and labels["side"]["yTitle"] == "z (m)"
+        assert labels["topdown"]["barTitle"] == "radial velocity (m/s)"
+        # the map on the canvas: the torso's cell (3 m, 0 m/s) is the brightest colour, an empty cell
+        # (1.5 m, -2.2 m/s, off the grid lines) the darkest
+        box = page.evaluate("window.waveman.boxes.rd")
+
+        def at(v_mps, r_m):
+            return (box["x"] + (v_mps + 3.0) / 6.0 * box["w"], box["y"] + box["h"] - r_m / 5.0 * box["h"])
+
+        torso = page.evaluate(PIXEL, ["rd", *at(0.1, 3.05)])
+        empty = page.evaluate(PIXEL, ["rd", *at(-2.2, 1.5)])
+        assert torso[0] > 200 and torso[1] > 200 and torso[2] < 120, torso  # viridis top: yellow
+        assert empty == [68, 1, 84], empty  # viridis bottom: zero counts
+        page.close()
+        assert not console.errors, console.errors
+        assert not errors.records, errors.messages()
+
+
+class CircleSource(ScriptedSource):
+    """One still point (v = 0, SNR 30 dB) moving on a circle of 2 m about (0, 3 m), 0.35 m a frame."""
+
+    def frame(self, i):
+        import numpy as np
+
+        from waveman.radar.pointcloud import PointCloud
+
+        a = 3.5 * i * self.frame_period_s
+        return PointCloud.from_xyz([2.0 * np.sin(a)], [3.0 + 2.0 * np.cos(a)], [0.0], [0.0], [1.0], snr=[30.0],
+                                   frame_index=i, timestamp=i * self.frame_period_s)
+
+
+TRAIL_PIXELS = """() => {
+    const W = window.waveman, c = document.getElementById('topdown'), b = W.boxes.topdown, L = W.layout;
+    const xa = Math.max(L.max_range_m * Math.sin(L.fov_azimuth_deg * Math.PI / 180), 2.5);
+    const X = (x) => b.x + (x + xa) / (2 * xa) * b.w, Y = (y) => b.y + b.h - y / L.max_range_m * b.h;
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    const alpha = (x, y) => d[(Math.round(y) * c.width + Math.round(x)) * 4 + 3];
+    const out = {};
+    for (const f of W.drawnTrail) out[W.drawn - f.i] = alpha(X(f.x[0]), Y(f.y[0]));
+    return out; }"""
+
+
+@pytest.mark.parametrize("trail_frames", [0, 8])
+def test_point_views_draw_the_last_frames_fading(browser, tmp_path, trail_frames):
+    with running(standin_dashboard(source=CircleSource(events=[]), tmp_path=tmp_path, trail_frames=trail_frames)) \
+            as (base, dash, errors):
+        page, console = open_page(browser, base)
+        page.wait_for_function("window.waveman.stats.frameUpdates > 12", timeout=5000)
+        assert page.inner_text("#trail-frames") == str(trail_frames)
+        # the canvas's opacity (0-255) at the point of each frame the views hold, by age in frames
+        alpha = {int(k): v for k, v in page.evaluate(TRAIL_PIXELS).items()}
+        assert alpha[0] == 255, alpha  # the current frame's point, opaque
+        if trail_frames == 0:
+            assert set(alpha) == {0}, alpha  # no past frames kept
+        else:
+            # the last frames at opacity a = 0.6 (1 - age / 9) over the field of view's 0.07:
+            # 255 (a + 0.07 (1 - a)) = 144 for the previous frame, 97 four frames back, 65 six back
+            for age in (1, 2, 4, 6):
+                a = 0.6 * (1 - age / 9)
+                assert abs(alpha[age] - 255 * (a + 0.07 * (1 - a))) < 12, (age, alpha)
+            assert sorted(alpha) == list(range(trail_frames + 1)), alpha
+        page.close()
+        assert not console.errors, console.errors
+        assert not errors.records, errors.messages()
+
+
+def test_link_badges_show_the_radar_and_robot_links_and_turn_down(browser, tmp_path):
+    from types import SimpleNamespace
+
+    class LinkedSource(ScriptedSource):
+        link = SimpleNamespace(up=True, lost_frames=0, reconnects=0, error=None)
+
+    src = LinkedSource(events=[])
+    answers = {"ok": True}
+
+    def robot_state():
+        if not answers["ok"]:
+            raise OSError("connection refused")
+        return {"event": "state", "x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0, "action": "idle", "moving": False}
+
+    with running(standin_dashboard(source=src, tmp_path=tmp_path, robot_state=robot_state)) as (base, dash, errors):
+        page, console = open_page(browser, base)
+        page.wait_for_function("document.getElementById('link-robot').textContent.startsWith('robot: up')",
+                               timeout=4000)
+        assert page.inner_text("#link-radar") == "radar: up (lost 0 frames)"
+        assert page.get_attribute("#link-radar", "class") == "badge on"
+        age_s = float(page.inner_text("#link-robot").removeprefix("robot: up (").removesuffix(" s)"))
+        assert 0.0 <= age_s < 0.6
+        src.link.up, src.link.lost_frames, src.link.reconnects = False, 7, 1
+        src.link.error = "serial port closed"
+        answers["ok"] = False
+        page.wait_for_function("document.getElementById('link-radar').textContent.startsWith('radar: down')",
+                               timeout=2000)
+        assert page.inner_text("#link-radar") == "radar: down (lost 7 frames, 1 reconnect) \u00b7 serial port closed"
+        assert page.get_attribute("#link-radar", "class") == "badge bad"
+        page.wait_for_function("document.getElementById('link-robot').textContent.startsWith('robot: down')",
+                               timeout=2000)
+        assert page.inner_text("#link-robot").startswith("robot: down (last answer ")
+        assert "connection refused" in page.get_attribute("#link-robot", "title")
+        # the header (and the badges in it) stays in view when the page is scrolled
+        page.set_viewport_size({"width": 1500, "height": 500})
+        page.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+        page.wait_for_timeout(100)
+        assert page.evaluate("window.scrollY") > 300
+        top = page.evaluate("document.getElementById('link-radar').getBoundingClientRect().top")
+        assert 0 <= top < 40, top
+        page.close()
+        assert not console.errors, console.errors
+        assert not errors.records, errors.messages()

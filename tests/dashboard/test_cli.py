@@ -145,3 +145,16 @@ def test_dashboard_command_shows_the_state_of_a_real_sim_robot_bridge(replay, tm
         assert proc.returncode == 0, err
         assert "Traceback" not in err, err
     assert bridge.log[0]["event"] == "link" and bridge.log[0]["state"] == "up", bridge.log
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--trail-frames", "-1"], "--trail-frames: must be in 0..100, got -1"),
+    (["--trail-frames", "101"], "--trail-frames: must be in 0..100, got 101"),
+    (["--rd-half-life-s", "-0.5"], "--rd-half-life-s: must be in 0..60 s, got -0.5"),
+    (["--rd-half-life-s", "nan"], "--rd-half-life-s: must be in 0..60 s, got nan"),
+])
+def test_dashboard_bad_view_settings_name_the_option(replay, tmp_path, capsys, argv, message):
+    assert main(["dashboard", "--source", f"replay:{replay}", "--no-model", "--record-dir", str(tmp_path),
+                 *argv]) == 2
+    err = capsys.readouterr().err
+    assert err == f"waveman dashboard: error: {message}\n", err

@@ -10,7 +10,7 @@ from waveman.dashboard.live import FeatureView
 from waveman.dashboard.server import Dashboard
 from waveman.io.dataset import Sample, write_dataset
 from waveman.io.sources import open_source
-from waveman.runtime.cli import segment_config
+from waveman.runtime.segment import load_segment_config as segment_config
 from waveman.runtime.segment import GestureSegmenter
 from waveman.runtime.serve import Recogniser
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from waveman.evaluate import executors, report
 from waveman.evaluate import protocol as P
-from waveman.evaluate import report
 
 
 def _meta():
@@ -34,7 +34,7 @@ def test_job_list_is_the_papers_protocol_without_duplicates():
     assert len(P.job_list([0], ["ablation"])) == 5
     with pytest.raises(ValueError, match="table"):
         P.job_list([0], ["table9"])
-    with pytest.raises(ValueError, match="variant"):
+    with pytest.raises(ValueError, match="job method 'magic' is not one of"):
         P.Job(("P1",), "magic", 0)
 
 
@@ -142,7 +142,7 @@ def test_pool_workers_end_when_the_sweep_is_killed(tmp_path):
     sweep = subprocess.Popen([sys.executable, "-c", (
         "import sys; sys.path.insert(0, sys.argv[1])\n"
         "import slowjob\n"
-        "from waveman.evaluate.protocol import run_local\n"
+        "from waveman.evaluate.executors import run_local\n"
         "if __name__ == '__main__':\n"
         "    run_local([0, 1], {'dir': sys.argv[1]}, 2, print, fn=slowjob.job)\n"), str(tmp_path)])
     try:
@@ -191,14 +191,14 @@ def test_a_pooled_job_starts_once_the_jobs_it_needs_are_done_not_after_a_whole_w
     jobs = [{"name": "0", "sleep": 6.0, "reads": None}, {"name": "1", "sleep": 0.0, "reads": None},
             {"name": "2", "sleep": 0.0, "reads": "1"}]
     with pytest.raises(ValueError, match="earlier jobs"):
-        P.run_local(jobs, {"dir": str(tmp_path)}, 2, print, fn=timedjob.job, needs=[[], [2], []])
+        executors.run_local(jobs, {"dir": str(tmp_path)}, 2, print, fn=timedjob.job, needs=[[], [2], []])
     got = []
-    P.run_local(jobs, {"dir": str(tmp_path)}, 2, got.append, fn=timedjob.job, needs=[[], [], [1]])
+    executors.run_local(jobs, {"dir": str(tmp_path)}, 2, got.append, fn=timedjob.job, needs=[[], [], [1]])
     t = {n: json.loads((tmp_path / f"end{n}").read_text()) for n in "012"}
     assert sorted(got) == ["0", "1", "2"] and got[-1] == "0"
     assert t["1"][1] <= t["2"][0] < t["0"][1]  # after the job it reads, before the slow one ends
     for f in tmp_path.glob("end*"):
         f.unlink()
     got.clear()
-    P.run_local(jobs, {"dir": str(tmp_path)}, 1, got.append, fn=timedjob.job, needs=[[], [], [1]])
+    executors.run_local(jobs, {"dir": str(tmp_path)}, 1, got.append, fn=timedjob.job, needs=[[], [], [1]])
     assert got == ["0", "1", "2"]  # one worker: in order

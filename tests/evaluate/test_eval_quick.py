@@ -2,24 +2,28 @@
 every file, the results.json schema, and that every number is what the saved predictions score."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from waveman.evaluate import protocol as P
-from waveman.evaluate.run import cross_position
+from waveman.evaluate.config import CrossPositionConfig, load
+from waveman.evaluate.crossposition import cross_position
 from waveman.io.dataset import DatasetError, open_dataset
+from waveman.methods import ABLATION_ROWS, COMPARISON_ROWS
+from waveman.scene.scenario import preset
+from waveman.scene.simulate import simulate_dataset
 
-FAST = dict(seeds=[0], preset="quick", epochs=1, enhancer_iterations=3, progress=False)
+FAST = dict(seeds=1, preset="quick", epochs=1, enhancer_iterations=3, workers=1)
+
+
+def _run(data, out, **kw):
+    return cross_position(CrossPositionConfig(data=str(data), out=str(out), **{**FAST, **kw}), progress=False)
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     # Always simulated afresh, so the test sees what CI's clean clone sees.
-    from waveman.scene.scenario import preset
-    from waveman.scene.simulate import simulate_dataset
-
     return simulate_dataset(preset("tiny"), tmp_path_factory.mktemp("data") / "tiny.h5", workers=1, seed=0,
                             progress=False)
 
@@ -28,7 +32,8 @@ def tiny(tmp_path_factory):
 def run(tiny, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
     docs = out / "docs" / "results.md"
-    res = cross_position(tiny, out, workers=1, docs=docs, command="pytest", **FAST)
+    res = cross_position(CrossPositionConfig(data=str(tiny), out=str(out), docs=str(docs), **FAST), command="pytest",
+                         progress=False)
     return out, res, docs
 
 
@@ -50,8 +55,8 @@ def test_every_file_and_the_schema(run, tiny):
             assert _acc(r["unseen_mean"]) and r["gap"] == pytest.approx(r["seen_mean"] - r["unseen_mean"])
         else:
             assert r["unseen_mean"] is None
-    assert [r["method"] for r in t["ablation"]] == [v for _, v in P.ABLATION_ROWS]
-    assert [r["method"] for r in t["comparison"]] == [v for _, v in P.COMPARISON_ROWS]
+    assert [r["method"] for r in t["ablation"]] == [v for _, v in ABLATION_ROWS]
+    assert [r["method"] for r in t["comparison"]] == [v for _, v in COMPARISON_ROWS]
     for r in t["ablation"] + t["comparison"]:
         assert _acc(r["train_mean"]) and _acc(r["test_mean"])
     assert all(_acc(r["random_mean"]) for r in t["comparison"])
@@ -66,6 +71,9 @@ def test_every_file_and_the_schema(run, tiny):
         assert f"({f})" in md
         assert (docs.parent / "results" / "cross_position" / f).exists()
     assert "<!-- section:cross_position -->" in docs.read_text()
+    # the resolved config is saved beside the results and reads back to the same run
+    assert load(CrossPositionConfig, out / "config.toml") == CrossPositionConfig(
+        data=str(tiny), out=str(out), docs=str(docs), **FAST)
 
 
 def test_numbers_are_what_the_saved_predictions_score(run, tiny):
@@ -107,25 +115,25 @@ def test_a_rerun_resumes_without_redoing_jobs(run, tiny):
     out, res, _ = run
     stamps = {p: p.stat().st_mtime_ns for p in (out / "jobs").glob("*/result.json")}
     assert len(stamps) == 19
-    again = cross_position(tiny, out, workers=1, figures=False, **FAST)
+    again = _run(tiny, out, figures=False)
     assert {p: p.stat().st_mtime_ns for p in (out / "jobs").glob("*/result.json")} == stamps
     assert json.dumps(again["tables"]) == json.dumps(res["tables"])  # NaN-safe equality
 
 
 def test_bad_input_fails_before_training(tmp_path):
     with pytest.raises(DatasetError, match="no such dataset"):
-        cross_position(tmp_path / "missing.h5", tmp_path / "o", **FAST)
+        _run(tmp_path / "missing.h5", tmp_path / "o")
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"not hdf5")
     with pytest.raises(DatasetError):
-        cross_position(bad, tmp_path / "o", **FAST)
+        _run(bad, tmp_path / "o")
 
 
 def test_ray_executor_gives_the_local_results(run, tiny, tmp_path):
     pytest.importorskip("ray")
     out, res, _ = run
     ray_out = tmp_path / "ray"
-    r = cross_position(tiny, ray_out, tables=["ablation"], executor="ray", figures=False, **FAST)
+    r = _run(tiny, ray_out, tables=("ablation",), executor="ray", figures=False)
     strip = [{k: v for k, v in row.items() if k != "per_seed"} for row in res["tables"]["ablation"]]
     assert json.dumps([{k: v for k, v in row.items() if k != "per_seed"} for row in r["tables"]["ablation"]]) == json.dumps(strip)
     for job in P.job_list([0], ["ablation"]):
@@ -136,5 +144,4 @@ def test_ray_executor_gives_the_local_results(run, tiny, tmp_path):
 
     ray.shutdown()
     with pytest.raises(ValueError, match="ray"):
-        cross_position(tiny, tmp_path / "r2", tables=["ablation"], executor="ray", ray_address="127.0.0.1:1",
-                       figures=False, **FAST)
+        _run(tiny, tmp_path / "r2", tables=("ablation",), executor="ray", ray_address="127.0.0.1:1", figures=False)

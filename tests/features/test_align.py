@@ -265,22 +265,3 @@ def test_user_estimator_config():
     assert AlignConfig.from_dict({"user_estimator": "rt_centroid"}).user_estimator == "rt_centroid"
     with pytest.raises(ConfigError, match="align.user_estimator"):
         AlignConfig(user_estimator="median")
-
-
-def test_a_turn_rotates_the_instance_about_its_vertical_axis_and_keeps_the_measured_velocities():
-    from waveman.features.align import turn
-    from waveman.features import table
-
-    x = np.linspace(-0.3, 0.3, 7)
-    frames = [PointCloud.from_xyz(x, np.full(7, 1.5), np.full(7, 0.1), np.full(7, 0.7), np.ones(7))]
-    pts, _ = table.stack(frames)
-    before = pts.copy()
-    turn(pts, np.radians(90.0))  # a lateral line becomes a line along the view axis, about its centre
-    np.testing.assert_allclose(pts[:, table.X], 0.0, atol=1e-12)
-    np.testing.assert_allclose(pts[:, table.Y], 1.5 + x, atol=1e-12)
-    np.testing.assert_allclose(pts[:, table.Z], before[:, table.Z])
-    np.testing.assert_allclose(pts[:, table.V], before[:, table.V])  # radial velocities as measured
-    np.testing.assert_allclose(pts[:, table.R], np.linalg.norm(pts[:, [table.X, table.Y, table.Z]], axis=1))
-    np.testing.assert_allclose(pts[:, table.AZ], np.arctan2(pts[:, table.X], pts[:, table.Y]))
-    turn(pts, np.radians(-90.0))  # and back
-    np.testing.assert_allclose(pts, before, atol=1e-12)

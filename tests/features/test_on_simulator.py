@@ -7,9 +7,7 @@ from waveman.features.align import AlignConfig, align
 from waveman.features.report import lateral_travel, metrics_of, nearest_centroid_accuracy, position_correlation
 from waveman.features.spectrogram import FeatureConfig, spectrograms
 from waveman.labels import GESTURES
-
-simulate = pytest.importorskip("waveman.scene.simulate")
-scenario = pytest.importorskip("waveman.scene.scenario")
+from waveman.scene import scenario, simulate
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,7 @@
 """The HDF5 dataset format: round trip, atomic writes, append, and bad files."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,34 @@ def test_bad_files_get_clear_errors(tmp_path):
         h.attrs["schema_version"] = 99
     with pytest.raises(DatasetError, match="schema_version 99"):
         open_dataset(good)
+
+
+def test_points_columns_and_units_are_read_by_h5py_alone(tmp_path):
+    import subprocess
+    import sys
+
+    from waveman.io.dataset import COLUMNS, UNITS, merge_datasets
+    from waveman.radar.pointcloud import FIELDS, PointCloud
+
+    frame = PointCloud.from_xyz(np.array([0.0, 1.0]), np.array([2.0, 1.0]), np.array([0.0, 1.0]), np.array([0.5, -1.0]),
+                                np.array([3.0, 4.0]), snr=np.array([12.0, 20.0]))
+    a = write_dataset(tmp_path / "a.h5", [Sample([frame], {"gesture": "wave"})])
+    merged = merge_datasets(tmp_path / "m.h5", [a, a])
+    code = ("import json, sys, h5py\n"
+            "with h5py.File(sys.argv[1], 'r') as h:\n"
+            "    p = h['points']\n"
+            "    cols = [c.decode() if isinstance(c, bytes) else c for c in p.attrs['columns']]\n"
+            "    units = [u.decode() if isinstance(u, bytes) else u for u in p.attrs['units']]\n"
+            "    print(json.dumps({'columns': cols, 'units': units, 'row': p[1].tolist()}))\n")
+    for path in (a, merged):
+        out = json.loads(subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
+                                        check=True, timeout=60).stdout)
+        assert out["columns"] == list(COLUMNS) == list(FIELDS)
+        assert out["units"] == list(UNITS)
+        assert dict(zip(out["units"], out["columns"]))["m/s"] == "velocity"
+        row = dict(zip(out["columns"], out["row"]))
+        # the second point: x = y = z = 1 m, so range sqrt(3) m, azimuth 45 deg, elevation asin(1/sqrt 3)
+        assert row["range"] == pytest.approx(np.sqrt(3), rel=1e-6)
+        assert row["azimuth"] == pytest.approx(np.pi / 4, rel=1e-6)
+        assert row["elevation"] == pytest.approx(np.arcsin(1 / np.sqrt(3)), rel=1e-6)
+        assert (row["velocity"], row["snr"]) == (-1.0, 20.0)

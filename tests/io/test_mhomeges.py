@@ -114,7 +114,7 @@ def test_recordings_of_one_segment_each_are_an_error_that_names_the_last_segment
     f.parent.mkdir(parents=True)
     rows = ["Frame #,# Obj,X,Y,Z,Doppler,Intensity"] + [f"{i},1,0.1,1.2,0.0,0.5,20" for i in range(100, 110)]
     f.write_bytes(gzip.compress(("\n".join(rows) + "\n").encode()))
-    with pytest.raises(mh.MHomeGesError, match="no gesture instance.*last segment.*keep-trailing"):
+    with pytest.raises(mh.MHomeGesError, match="no gesture instance.*last segment.*drop_trailing=False keeps it"):
         mh.load_samples(tmp_path, progress=False)
     assert len(mh.load_samples(tmp_path, drop_trailing=False, progress=False)) == 1
 

@@ -198,7 +198,6 @@ def test_bad_specs(spec, err, word):
 
 
 def test_sim_source(tmp_path):
-    pytest.importorskip("waveman.scene.script")
     script = tmp_path / "room.toml"
     script.write_text("""seed = 3
 [radar]
@@ -223,3 +222,32 @@ motion = "walk"
     assert {tr["gesture"] for _, tr in pairs if tr["active"]} >= {"wave"}
     assert {tr["motion"] for _, tr in pairs if tr["active"]} >= {"walk"}
     assert any(len(f) for f, tr in pairs if tr["active"])
+
+
+# --- tlv: files that are not captures -------------------------------------------------------
+
+def test_tlv_refuses_a_dataset_file(dataset):
+    with pytest.raises(ValueError, match="not a TLV capture of a TI data port but an HDF5 file.*replay:"):
+        open_source(f"tlv:{dataset}", realtime=False)
+
+
+def test_tlv_refuses_bytes_without_the_magic_word(tmp_path):
+    path = tmp_path / "noise.bin"
+    path.write_bytes(np.random.default_rng(1).integers(0, 256, 50_000, dtype=np.uint8).tobytes())
+    with pytest.raises(ValueError, match="no TI magic word .* in its first 50000 bytes"):
+        open_source(f"tlv:{path}", realtime=False)
+
+
+def test_tlv_with_magic_words_but_no_valid_frame_fails_at_the_end(tmp_path):
+    from waveman.io.ti import MAGIC
+
+    path = tmp_path / "broken.bin"
+    path.write_bytes((MAGIC + b"\xff" * 40) * 20)  # headers with impossible lengths
+    with open_source(f"tlv:{path}", realtime=False) as src:
+        with pytest.raises(ValueError, match="no valid frame in the capture"):
+            list(src)
+
+
+def test_tlv_folder_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="is a folder"):
+        open_source(f"tlv:{tmp_path}", realtime=False)

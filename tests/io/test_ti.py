@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from waveman.io.ti import (MAGIC, DopplerScale, ParseStats, TIError, build_packet, config_lines, parse_cfg,
+from waveman.io.ti import (DopplerScale, ParseStats, TIError, build_packet, config_lines, parse_cfg,
                            parse_stream, send_config)
 
 MAGIC_BYTES = b"\x02\x01\x04\x03\x06\x05\x08\x07"

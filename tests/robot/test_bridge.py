@@ -11,13 +11,12 @@ import subprocess
 import sys
 import time
 import types
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from waveman.configio import ConfigError
+from waveman.robot.config import ConfigError
 from waveman.robot.backends import Backend, create_backend
 from waveman.robot.backends.sim import SimBackend
 from waveman.robot.behaviours import DEFAULT_BEHAVIOURS, Behaviour, approach_plan, load_behaviours

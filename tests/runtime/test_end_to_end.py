@@ -98,7 +98,6 @@ def score(decisions: list[dict], actions: list[dict], text: str) -> dict:
 
 @pytest.fixture(scope="module")
 def model():
-    pytest.importorskip("waveman.scene.script")
     path = model_path()
     if path is None:
         pytest.skip("no trained model (set WAVEMAN_TEST_MODEL or bundle src/waveman/assets/default.wvm)")

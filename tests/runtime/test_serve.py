@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -209,5 +208,7 @@ def test_serve_cli_refuses_unsigned_without_insecure(tmp_path, monkeypatch, caps
     from waveman.cli import main
 
     monkeypatch.delenv("WAVEMAN_KEY", raising=False)
-    rc = main(["serve", "--source", "replay:/nonexistent.h5", "--fast"])
+    data = write_dataset(tmp_path / "r.h5", [Sample(gesture_frames("wave"), {"gesture": "wave", "label": "wave"})],
+                         radar_config={"frame_period_s": 0.05})
+    rc = main(["serve", "--source", f"replay:{data}", "--fast"])
     assert rc == 2 and "insecure" in capsys.readouterr().err

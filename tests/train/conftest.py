@@ -8,8 +8,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 import synth  # noqa: E402
 
-from waveman.train.classifier import TrainConfig  # noqa: E402
+from waveman.features.featurize import extract_features  # noqa: E402
+from waveman.methods import method  # noqa: E402
+from waveman.train.config import TrainConfig  # noqa: E402
 from waveman.train.enhancer import EnhancerConfig  # noqa: E402
+from waveman.train.fit import fit  # noqa: E402
 
 SEEN = ["P1", "P3", "P5"]
 
@@ -26,9 +29,7 @@ def dataset_path(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def features(dataset_path):
-    from waveman.train.data import extract_features, method_spec
-
-    return extract_features(dataset_path, method_spec("ours"), progress=False)
+    return extract_features(dataset_path, method("ours").spec(), progress=False)
 
 
 @pytest.fixture(scope="session")
@@ -43,8 +44,6 @@ TINY_ENH = EnhancerConfig(iterations=15, batch_size=8)
 @pytest.fixture(scope="session")
 def trained(features, split):
     """One quick 'ours' model (alignment + enhancer + DBCA), shared by the pipeline tests."""
-    from waveman.train.classifier import fit
-
     torch.set_num_threads(1)
     cfg = TrainConfig.for_method("ours", epochs=20, seed=0)
     return fit(features, split[0], method="ours", test_idx=split[1], train_config=cfg, enhancer_config=TINY_ENH,

@@ -1,16 +1,24 @@
 """Unsupervised per-session adaptation (waveman.train.adapt) and its hooks in fit / evaluate."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
+import waveman.train.fit as fit_module
+import waveman.train.predict as predict_module
 from waveman.configio import ConfigError
-from waveman.train.adapt import (adapt_batchnorm, balanced_assignment, centre_sessions, confident_pseudo_labels,
-                                 propagate, self_train, self_train_pooled, session_ids, session_pseudo_labels,
-                                 split_pair)
-from waveman.train.classifier import TrainConfig, evaluate, fit
-from waveman.train.data import FeatureSet
+from waveman.features.featurize import FeatureSet
+from waveman.features.spectrogram import FeatureConfig, spectrograms
+from waveman.radar.pointcloud import PointCloud
+from waveman.train.adapt import (ADAPT_MODES, adapt_batchnorm, balanced_assignment, centre_sessions,
+                                 confident_pseudo_labels, propagate, reference_features, reference_snr,
+                                 self_train_pooled, session_ids, session_pseudo_labels)
+from waveman.train.config import TrainConfig
+from waveman.train.fit import fit
+from waveman.train.predict import evaluate, predict_proba
 
 
 def test_centring_removes_a_pattern_common_to_a_session():
@@ -64,23 +72,32 @@ def test_adabn_takes_the_statistics_of_the_session_and_leaves_the_model_alone():
 
 
 def test_bad_adapt_mode_names_the_field():
-    with pytest.raises(ConfigError, match=r"train\.adapt"):
-        TrainConfig(adapt="per-user")
+    assert ADAPT_MODES == ("none", "self-pooled", "co-pooled")
+    for bad in ("per-user", "session", "self"):  # "session" and "self": measured, not adopted
+        with pytest.raises(ConfigError, match=r"train\.adapt: '.*' is not one of \['none', 'self-pooled', 'co-pooled"):
+            TrainConfig(adapt=bad)
     assert "adapt" not in TrainConfig.for_method("ours").to_dict()  # old configs and jobs stay valid
-    assert TrainConfig.for_method("ours", adapt="session").to_dict()["adapt"] == "session"
+    assert TrainConfig.for_method("ours", adapt="self-pooled").to_dict()["adapt"] == "self-pooled"
 
 
 @pytest.fixture(scope="module")
 def adapted(features, split):
-    cfg = TrainConfig.for_method("baseline", epochs=8, adapt="session")
+    """A model trained on session-centred inputs (every adapt mode trains the same way)."""
+    cfg = TrainConfig.for_method("baseline", epochs=8, adapt="self-pooled")
     sess = np.asarray(features.meta["position"]).astype(str)
     res = fit(features, split[0], train_config=cfg, sessions=sess, progress=False, num_threads=1)
     return res, sess
 
 
+def _centred_adabn(model, fs, rows, sess):
+    """Steps 1-2 of waveman.train.adapt on the rows of one session: centring, then AdaBN."""
+    xs = centre_sessions(fs.x[rows], sess[rows], fs.usable[rows])
+    return predict_proba(adapt_batchnorm(model, xs), xs)
+
+
 def test_fit_needs_the_sessions_and_beats_chance(features, split, adapted):
     with pytest.raises(ValueError, match="needs the session"):
-        fit(features, split[0], train_config=TrainConfig.for_method("baseline", epochs=1, adapt="session"),
+        fit(features, split[0], train_config=TrainConfig.for_method("baseline", epochs=1, adapt="self-pooled"),
             progress=False)
     res, sess = adapted
     ev = evaluate(res, features, split[1], sessions=sess)
@@ -100,10 +117,10 @@ def test_a_session_wide_gain_and_pattern_change_no_answer(features, split, adapt
     x = features.x.copy()
     x[rows] = 0.3 * x[rows] + pattern
     moved = FeatureSet.from_arrays(x, features.labels, spec=features.spec, meta=features.meta, usable=features.usable)
-    a = evaluate(res, features, rows, sessions=sess)["predictions"]
-    b = evaluate(res, moved, rows, sessions=sess)["predictions"]
-    np.testing.assert_allclose(a["prob"], b["prob"], atol=2e-3)
-    assert (a["pred"] == b["pred"]).all()
+    a = _centred_adabn(res.model, features, rows, sess)
+    b = _centred_adabn(res.model, moved, rows, sess)
+    np.testing.assert_allclose(a, b, atol=2e-3)
+    assert (a.argmax(1) == b.argmax(1)).all()
 
     plain = fit(features, split[0], method="baseline", epochs=8, progress=False, num_threads=1)
     pa = evaluate(plain, features, rows)["predictions"]["prob"]
@@ -112,8 +129,6 @@ def test_a_session_wide_gain_and_pattern_change_no_answer(features, split, adapt
 
 
 def test_augmentation_sees_the_spectrograms_and_the_model_the_centred_ones(features, split, monkeypatch):
-    import waveman.train.classifier as classifier
-
     seen = {"aug_min": [], "model_min": []}
 
     def spy_augmenter(cfg, fc):
@@ -122,7 +137,7 @@ def test_augmentation_sees_the_spectrograms_and_the_model_the_centred_ones(featu
             return xb
         return aug
 
-    real_create = classifier.create
+    real_create = fit_module.create
 
     def spy_create(name, **kw):
         model = real_create(name, **kw)
@@ -130,18 +145,18 @@ def test_augmentation_sees_the_spectrograms_and_the_model_the_centred_ones(featu
                                         else None)
         return model
 
-    monkeypatch.setattr(classifier, "make_augmenter", spy_augmenter)
-    monkeypatch.setattr(classifier, "create", spy_create)
-    cfg = TrainConfig.for_method("baseline", epochs=1, adapt="session", augment={"scale": 0.1})
+    monkeypatch.setattr(fit_module, "make_augmenter", spy_augmenter)
+    monkeypatch.setattr(fit_module, "create", spy_create)
+    cfg = TrainConfig.for_method("baseline", epochs=1, adapt="self-pooled", augment={"scale": 0.1})
     res = fit(features, split[0], train_config=cfg, sessions=features.meta["position"], progress=False,
               num_threads=1)
     assert len(seen["aug_min"]) == len(seen["model_min"]) > 0
     assert min(seen["aug_min"]) >= 0.0  # counts: the augmenter works before the session mean comes off
     assert min(seen["model_min"]) < 0.0  # the model trains on centred inputs
-    assert res.config.adapt == "session"
+    assert res.config.adapt == "self-pooled"
 
 
-# -- self-training (adapt="self", "self-pooled") -----------------------------------------------------
+# -- self-training (adapt="self-pooled", "co-pooled") -----------------------------------------------------
 
 def test_balanced_assignment_undoes_a_bias_common_to_the_session():
     """Every row's scores carry the same pull towards class 0 (argmax answers 0 for 90 % of them);
@@ -195,29 +210,6 @@ def _acc(m, x, y):
         return float((m(torch.from_numpy(x)).argmax(1).numpy() == y).mean())
 
 
-def test_self_training_follows_a_session_that_adabn_alone_cannot(blob_model):
-    """A session rotated by 30 degrees: AdaBN (which rescales each feature) cannot undo a rotation,
-    self-training on the session's balanced answers moves the decision boundaries after it
-    (measured: 82.2 -> 87.5 %). The trained model stays as it was, and the same seed gives the
-    same copy."""
-    model, xtr, ytr = blob_model
-    before = {k: v.clone() for k, v in model.state_dict().items()}
-    xs, ys = _blobs(np.random.default_rng(1), 400, angle=np.deg2rad(30), scale=(1.0, 0.7))
-    a_bn = _acc(adapt_batchnorm(model, xs), xs, ys)
-    kw = dict(lr=5e-3, batch_size=64, epochs=10, seed=3)
-    anchors = xtr[::4], ytr[::4]  # every class
-    tuned = self_train(model, xs, *anchors, **kw)
-    a_st = _acc(tuned, xs, ys)
-    assert a_bn < 0.85 and a_st > a_bn + 0.03, (a_bn, a_st)
-    for k, v in model.state_dict().items():
-        assert torch.equal(v, before[k]), k
-    again = self_train(model, xs, *anchors, **kw)
-    for (k, v), w in zip(tuned.state_dict().items(), again.state_dict().values()):
-        assert torch.equal(v, w), k
-    tiny = self_train(model, xs[:5], *anchors, **kw)  # under two rows per class: AdaBN alone
-    assert torch.equal(tiny[0].weight, model[0].weight)
-
-
 def test_pooled_self_training_learns_from_every_session(blob_model):
     """Three sessions rotated by 25-35 degrees: one copy fine-tuned on their pooled pseudo-labels
     answers each of them better than AdaBN alone (measured: 79.8 -> 88.5 %), and leaves the trained
@@ -226,33 +218,47 @@ def test_pooled_self_training_learns_from_every_session(blob_model):
     before = {k: v.clone() for k, v in model.state_dict().items()}
     sessions = [_blobs(np.random.default_rng(10 + i), 200, angle=np.deg2rad(a), scale=(1.0, 0.7))
                 for i, a in enumerate((25, 30, 35))]
-    pooled = self_train_pooled(model, [x for x, _ in sessions], xtr[::4], ytr[::4], lr=5e-3, epochs=10, seed=3)
+    kw = dict(lr=5e-3, epochs=10, seed=3)
+    pooled = self_train_pooled(model, [x for x, _ in sessions], xtr[::4], ytr[::4], **kw)
     a_bn = np.mean([_acc(adapt_batchnorm(model, x), x, y) for x, y in sessions])
     a_st = np.mean([_acc(adapt_batchnorm(pooled, x), x, y) for x, y in sessions])
     assert a_st > a_bn + 0.03, (a_bn, a_st)
     for k, v in model.state_dict().items():
         assert torch.equal(v, before[k]), k
+    again = self_train_pooled(model, [x for x, _ in sessions], xtr[::4], ytr[::4], **kw)  # the same seed, the same copy
+    for (k, v), w in zip(pooled.state_dict().items(), again.state_dict().values()):
+        assert torch.equal(v, w), k
 
 
-def test_evaluate_self_trains_each_session_without_touching_the_model(features, split, adapted):
-    from dataclasses import replace
+def test_a_session_under_two_rows_per_class_gives_no_pseudo_labels(blob_model):
+    """Too few rows to balance over the classes: the session adds nothing to the pool of pooled
+    self-training; two rows per class are enough, and the balanced assignment gives each class two."""
+    model, xtr, ytr = blob_model
+    xs, _ = _blobs(np.random.default_rng(1), 400, angle=np.deg2rad(30), scale=(1.0, 0.7))
+    two_each = xs[[0, 1, 100, 101, 200, 201, 300, 301]]  # 4 classes: two rows of each
+    rows, lab = session_pseudo_labels(model, two_each[:7])
+    assert rows.size == 0 and lab.size == 0
+    rows, lab = session_pseudo_labels(model, two_each, keep=1.0)
+    assert rows.tolist() == list(range(8)) and np.bincount(lab, minlength=4).tolist() == [2, 2, 2, 2]  # balanced
 
+
+def test_evaluate_self_trains_on_the_pooled_sessions_without_touching_the_model(features, split, adapted):
     res, sess = adapted
-    selfres = replace(res, config=replace(res.config, adapt="self"))
+    te = split[1]
     state = {k: v.clone() for k, v in res.model.state_dict().items()}
-    a = evaluate(res, features, split[1], sessions=sess)
-    b = evaluate(selfres, features, split[1], sessions=sess)
-    assert np.abs(a["predictions"]["prob"] - b["predictions"]["prob"]).max() > 1e-3  # the fine-tuned copies answer
+    b = evaluate(res, features, te, sessions=sess)
     assert b["gesture_accuracy"] > 2.5 / len(res.classes), b["gesture_accuracy"]
     for k, v in res.model.state_dict().items():
         assert torch.equal(v, state[k]), k
-    c = evaluate(selfres, features, split[1], sessions=sess)
+    # the fine-tuned copy answers, not the trained model after centring and AdaBN alone
+    p = b["predictions"]
+    ok = p["usable"]
+    for s in np.unique(sess[te][ok]):
+        rows = ok & (sess[te] == s)
+        alone = _centred_adabn(res.model, features, te[rows], sess)
+        assert np.abs(p["prob"][rows] - alone).max() > 1e-3, s
+    c = evaluate(res, features, te, sessions=sess)
     np.testing.assert_array_equal(b["predictions"]["prob"], c["predictions"]["prob"])
-    pooled = evaluate(replace(res, config=replace(res.config, adapt="self-pooled")), features, split[1], sessions=sess)
-    assert np.abs(pooled["predictions"]["prob"] - b["predictions"]["prob"]).max() > 1e-3
-    assert pooled["gesture_accuracy"] > 2.5 / len(res.classes), pooled["gesture_accuracy"]
-    for k, v in res.model.state_dict().items():
-        assert torch.equal(v, state[k]), k
 
 
 def _teacher(rng, y, right=0.7, k=4):
@@ -286,29 +292,25 @@ def test_co_training_labels_with_both_views_and_the_copy_answers_alone(blob_mode
 
 
 def test_evaluate_co_pooled_needs_its_teacher(features, split, adapted, monkeypatch):
-    from dataclasses import replace
-
     res, sess = adapted
     co = replace(res, config=replace(res.config, adapt="co-pooled"))
     te = split[1]
     with pytest.raises(ValueError, match="teacher"):
         evaluate(co, features, te, sessions=sess)
-    with pytest.raises(ValueError, match="teacher"):
+    with pytest.raises(ValueError, match="teacher"):  # self-pooled takes no teacher
         evaluate(res, features, te, sessions=sess, teacher=np.ones((len(te), len(res.classes))))
     with pytest.raises(ValueError, match="shape"):
         evaluate(co, features, te, sessions=sess, teacher=np.ones((len(te) - 1, len(res.classes))))
     # each session's rows of the teacher reach the pooled self-training (its effect: the test above);
     # a row the teacher could not use (zeros) is left to the model
-    import waveman.train.classifier as C
-
     seen = {}
-    real = C.self_train_pooled
+    real = predict_module.self_train_pooled
 
     def spy(model, sessions, *a, priors=None, **kw):
         seen["x"], seen["priors"] = sessions, priors
         return real(model, sessions, *a, priors=priors, **kw)
 
-    monkeypatch.setattr(C, "self_train_pooled", spy)
+    monkeypatch.setattr(predict_module, "self_train_pooled", spy)
     teacher = np.random.default_rng(0).dirichlet(np.ones(len(res.classes)), len(te))
     teacher[0] = 0.0
     evaluate(co, features, te, sessions=sess, teacher=teacher)
@@ -322,10 +324,6 @@ def test_evaluate_co_pooled_needs_its_teacher(features, split, adapted, monkeypa
 
 
 def test_self_training_options_are_checked_and_reach_the_pooled_self_training(features, split, adapted, monkeypatch):
-    from dataclasses import replace
-
-    import waveman.train.classifier as C
-
     for bad in (dict(self_train_keep=0.0), dict(self_train_keep=1.5), dict(self_train_epochs=0),
                 dict(self_train_epochs=2.5)):
         with pytest.raises(ConfigError, match=r"train\.self_train_"):
@@ -337,13 +335,13 @@ def test_self_training_options_are_checked_and_reach_the_pooled_self_training(fe
     assert TrainConfig.from_dict(d).self_train_keep == 0.8
     res, sess = adapted
     seen = []
-    real = C.self_train_pooled
+    real = predict_module.self_train_pooled
 
     def spy(*a, **kw):
         seen.append((kw["keep"], kw["epochs"], kw["lr"]))
         return real(*a, **kw)
 
-    monkeypatch.setattr(C, "self_train_pooled", spy)
+    monkeypatch.setattr(predict_module, "self_train_pooled", spy)
     runs = {}
     for keep, epochs in ((0.5, 3), (1.0, 1)):
         cfg = replace(res.config, adapt="self-pooled", self_train_keep=keep, self_train_epochs=epochs)
@@ -356,9 +354,6 @@ def test_self_training_options_are_checked_and_reach_the_pooled_self_training(fe
 def _snr_rows(level_db, rng, n=40):
     """ST spectrograms (n, 1, 32, 8) of a session at ``level_db``: "bright" rows 1.5 dB above it,
     "dim" rows 1.5 dB below, each point +-1 dB of scatter."""
-    from waveman.features.spectrogram import FeatureConfig, spectrograms
-    from waveman.radar.pointcloud import PointCloud
-
     cfg = FeatureConfig(channels=("ST",), time_steps=8)
     y = np.arange(n) % 2  # 1: bright
     rows = []
@@ -371,8 +366,6 @@ def _snr_rows(level_db, rng, n=40):
 
 
 def test_snr_referencing_removes_the_sessions_level_and_keeps_the_difference_between_gestures():
-    from waveman.train.adapt import reference_snr
-
     rng = np.random.default_rng(0)
     (xa, ya), (xb, yb) = _snr_rows(11.0, rng), _snr_rows(7.0, rng)  # session B 4 dB weaker (farther)
     x = np.concatenate([xa, xb])
@@ -391,8 +384,6 @@ def test_snr_referencing_removes_the_sessions_level_and_keeps_the_difference_bet
 
 
 def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, split):
-    from dataclasses import replace
-
     spec = features.spec
     spec = replace(spec, features=spec.features.replace(channels=spec.features.channels + ("ST",),
                                                          snr_reference="session"))
@@ -405,6 +396,26 @@ def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, 
               progress=False, num_threads=1)
     with pytest.raises(ValueError, match="runtime pipeline"):
         res.pipeline()
+
+
+def test_reference_features_shifts_only_the_snr_channel_and_only_when_the_spec_asks():
+    rng = np.random.default_rng(2)
+    (xa, _), (xb, _) = _snr_rows(11.0, rng, n=6), _snr_rows(7.0, rng, n=6)
+    st = np.concatenate([xa, xb])  # (12, 1, 32, 8)
+    dt = rng.random(st.shape).astype(np.float32)
+    sess = ["A"] * len(xa) + ["B"] * len(xb)
+    plain = FeatureSet.from_arrays(np.concatenate([dt, st], axis=1), ["push"] * len(sess))
+    assert reference_features(plain, None) is plain  # no snr_reference: the features as they are
+    fc = FeatureConfig(channels=("DT", "ST"), time_steps=8, snr_reference="session")
+    fs = replace(plain, spec=replace(plain.spec, features=fc))
+    out = reference_features(fs, sess)
+    want, shifts = reference_snr(fs.x, np.asarray(sess, object), channel=1)
+    assert shifts["B"] - shifts["A"] == 4
+    np.testing.assert_array_equal(out.x, want)
+    np.testing.assert_array_equal(out.x[:, 0], dt[:, 0])  # the other channels untouched
+    np.testing.assert_array_equal(fs.x[:, 1], st[:, 0])  # a new FeatureSet: the input is left alone
+    with pytest.raises(ValueError, match="snr_reference='session' needs the session"):
+        reference_features(fs, None)
 
 
 def _noisy_session(rng, n=120, k=4, right=0.6, offset=0.0):
@@ -462,72 +473,19 @@ def test_propagation_stays_within_a_session_and_keeps_a_lone_row():
 
 
 def test_evaluate_smooths_the_adapted_answers_when_asked(features, split, adapted):
-    from dataclasses import replace
-
-    from waveman.train.adapt import centre_sessions as centre
-
-    for bad in (dict(propagate_k=-1), dict(propagate_k=2.0), dict(adapt="session", propagate_k=3, propagate_alpha=1.0)):
+    for bad in (dict(propagate_k=-1), dict(propagate_k=2.0), dict(adapt="self-pooled", propagate_k=3,
+                                                                   propagate_alpha=1.0)):
         with pytest.raises(ConfigError, match=r"train\.propagate_"):
             TrainConfig(**bad)
     with pytest.raises(ConfigError, match="needs an adapt mode"):
         TrainConfig(propagate_k=3)
-    assert not {"propagate_k", "propagate_alpha"} & set(TrainConfig.for_method("ours", adapt="session").to_dict())
-    assert TrainConfig.for_method("ours", adapt="session", propagate_k=5).to_dict()["propagate_k"] == 5
+    assert not {"propagate_k", "propagate_alpha"} & set(TrainConfig.for_method("ours", adapt="self-pooled").to_dict())
+    assert TrainConfig.for_method("ours", adapt="self-pooled", propagate_k=5).to_dict()["propagate_k"] == 5
     res, sess = adapted
     idx = split[1]
     a = evaluate(res, features, idx, sessions=sess)["predictions"]
     b = evaluate(replace(res, config=replace(res.config, propagate_k=4)), features, idx, sessions=sess)["predictions"]
     ok = a["usable"]
-    xs = centre(features.x[idx], sess[idx], ok)
+    xs = centre_sessions(features.x[idx], sess[idx], ok)
     np.testing.assert_allclose(b["prob"][ok], propagate(a["prob"][ok], xs[ok], sess[idx][ok], k=4), atol=1e-5)
     assert (b["pred"] != a["pred"]).any()  # some answers change
-
-
-# -- pair split ------------------------------------------------------------------------------------
-
-def _pair_session(rng, n=20, offset=0.0, sep=1.0):
-    """``n`` rows of class 0 (brighter) and ``n`` of class 1 in a 4-class problem, answered by a
-    model that cannot tell the two apart (0.45 / 0.45 with noise) and sure it is neither 2 nor 3."""
-    true = np.repeat([0, 1], n)
-    f = offset + np.where(true == 0, sep, 0.0) + rng.normal(0, 0.2, 2 * n)
-    p = np.full((2 * n, 4), 0.05)
-    p[:, :2] = 0.45 + rng.normal(0, 0.02, (2 * n, 2))
-    return p / p.sum(1, keepdims=True), f, true
-
-
-def test_pair_split_tells_two_confused_gestures_apart_by_their_brightness_in_each_session():
-    rng = np.random.default_rng(0)
-    pa, fa, ta = _pair_session(rng)
-    pb, fb, tb = _pair_session(rng, offset=5.0)  # another session, 5 units brighter throughout
-    p, f, t = np.vstack([pa, pb]), np.concatenate([fa, fb]), np.concatenate([ta, tb])
-    sess = np.array(["a"] * len(ta) + ["b"] * len(tb), dtype=object)
-    assert (p.argmax(1) == t).mean() < 0.75
-    q = split_pair(p, f, sess, upper=0, lower=1)
-    assert (q.argmax(1) == t).mean() == 1.0
-    np.testing.assert_allclose(q.sum(1), 1.0, atol=1e-6)
-    np.testing.assert_allclose(q[:, 2:], p[:, 2:], atol=1e-7)  # the other classes keep their share
-    # one threshold over both sessions would not do: session b's dim rows are brighter than a's bright ones
-    assert fb[tb == 1].min() > fa[ta == 0].max()
-    # the order matters: the wrong way round, every row of the pair is answered wrong
-    assert (split_pair(p, f, sess, upper=1, lower=0).argmax(1) == t).mean() == 0.0
-
-
-def test_pair_split_leaves_sure_answers_small_sessions_and_other_classes_alone():
-    rng = np.random.default_rng(1)
-    p, f, t = _pair_session(rng)
-    sure = np.where(np.arange(4)[None] == t[:, None], 0.97, 0.01)
-    q = split_pair(sure, f, np.zeros(len(t), dtype=object), 0, 1)
-    assert (q.argmax(1) == t).all()  # a feature that agrees keeps sure answers sure
-    other = p.copy()
-    other[:, 2] = 0.9  # answered as class 2: not a row of the pair
-    np.testing.assert_array_equal(split_pair(other, f, np.zeros(len(t), dtype=object), 0, 1),
-                                  other.astype(np.float32))
-    q = split_pair(p, f, np.where(np.arange(len(t)) < 5, "small", "big").astype(object), 0, 1, min_rows=8)
-    np.testing.assert_allclose(q[:5], p[:5], atol=1e-7)
-    g = f.copy()
-    g[3] = np.nan
-    np.testing.assert_allclose(split_pair(p, g, np.zeros(len(t), dtype=object), 0, 1)[3], p[3], atol=1e-7)
-    with pytest.raises(ValueError, match="different"):
-        split_pair(p, f, np.zeros(len(t), dtype=object), 1, 1)
-    with pytest.raises(ValueError, match="features"):
-        split_pair(p, f[:-1], np.zeros(len(t), dtype=object), 0, 1)

@@ -9,7 +9,8 @@ import torch
 from waveman.configio import ConfigError
 from waveman.features.spectrogram import FeatureConfig
 from waveman.train.augment import AugmentConfig, Augmenter, make_augmenter
-from waveman.train.classifier import TrainConfig, fit
+from waveman.train.config import TrainConfig
+from waveman.train.fit import fit
 
 from conftest import TINY_ENH
 

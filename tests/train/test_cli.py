@@ -1,6 +1,5 @@
 import json
 
-import pytest
 
 from waveman.cli import main
 
@@ -8,7 +7,7 @@ from waveman.cli import main
 def test_train_then_export(dataset_path, tmp_path, capsys):
     out = tmp_path / "runs" / "q"
     rc = main(["train", "--data", str(dataset_path), "--train-positions", "P1,P3,P5", "--method", "baseline",
-               "--out", str(out), "--preset", "quick", "--epochs", "2", "--threads", "1", "--no-progress"])
+               "--out", str(out), "--preset", "quick", "--epochs", "2", "--threads", "1", "--quiet"])
     assert rc == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["train"]["method"] == "baseline" and cfg["train"]["epochs"] == 2

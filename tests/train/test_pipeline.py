@@ -71,7 +71,7 @@ def test_newer_corrupt_or_foreign_bundles_fail_clearly(trained, tmp_path):
         Pipeline.load(tmp_path / "new.wvm")
     good = pipe.save(tmp_path / "ok.wvm").read_bytes()
     (tmp_path / "cut.wvm").write_bytes(good[: len(good) // 2])
-    with pytest.raises(BundleError, match="not a readable"):
+    with pytest.raises(BundleError, match="weights_only=True refuses it: RuntimeError"):
         Pipeline.load(tmp_path / "cut.wvm")
     torch.save({"hello": torch.zeros(1)}, tmp_path / "foreign.wvm")
     with pytest.raises(BundleError, match="not a WaveMan model bundle"):

@@ -3,18 +3,19 @@
 import numpy as np
 import pytest
 
+from waveman.features.featurize import extract_features
+from waveman.io.dataset import write_dataset
 from waveman.labels import GESTURES
-from waveman.train.classifier import TrainConfig, fit
-from waveman.train.data import extract_features, method_spec
+from waveman.methods import method
+from waveman.scene.simulate import simulate_sample
+from waveman.train.config import TrainConfig
+from waveman.train.fit import fit
 
 from conftest import TINY_ENH
 
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
-    from waveman.io.dataset import write_dataset
-    from waveman.scene.simulate import simulate_sample
-
     samples = []
     for pos, d, az in (("P1", 1.5, 0.0), ("P2", 2.0, 30.0)):
         for g in GESTURES:
@@ -26,7 +27,7 @@ def simulated(tmp_path_factory):
 
 
 def test_quick_training_on_simulated_gestures_beats_chance(simulated):
-    fs = extract_features(simulated, method_spec("ours"), progress=False)
+    fs = extract_features(simulated, method("ours").spec(), progress=False)
     rep = fs.meta["repetition"]
     tr, te = np.flatnonzero(rep < 4), np.flatnonzero(rep >= 4)
     res = fit(fs, tr, method="ours", test_idx=te, train_config=TrainConfig.for_method("ours", epochs=30, batch_size=16),

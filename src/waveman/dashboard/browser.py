@@ -87,7 +87,9 @@ def main(argv: list[str] | None = None) -> int:
             page.goto(f"http://127.0.0.1:{args.port}/")
             # after the decisions, shoot a frame in which the radar sees someone
             page.wait_for_function(f"window.waveman.stats.decisions >= {ours.decisions} && window.waveman.frame "
-                                   f"&& window.waveman.frame.n >= {ours.min_points}", timeout=ours.timeout_s * 1e3)
+                                   f"&& window.waveman.frame.n >= {ours.min_points} && window.waveman.link "
+                                   f"&& window.waveman.frame.rd && window.waveman.frame.rd.peak > 0",
+                                   timeout=ours.timeout_s * 1e3)
             page.wait_for_timeout(80)  # the next animation frame has drawn it
             ours.out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(ours.out), full_page=True)

@@ -3,17 +3,40 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import queue
 import sys
 import threading
 from pathlib import Path
 from typing import Any, Callable
 
+from ..configio import ConfigError
+from ..io.dataset import open_dataset
+from ..io.sources import open_source
+from ..pipeline import load_pipeline
+from ..radar.config import RadarConfig
+from ..robot.protocol import Sender, load_key, parse_address
+from ..ros2 import options as ros2_options
+from ..ros2.outputs import open_outputs
+from ..runtime.segment import GestureSegmenter, load_segment_config
+from ..runtime.serve import DecisionConfig, Recogniser
+from ..scene.script import load_script
+from .collect import CollectionPlan, CollectionSession, check_output, parse_gestures
+from .collect_record import CollectRecorder, hold_s
+from .live import FeatureView, SourceRunner
+from .rangedoppler import RangeDopplerConfig
+from .robot_link import robot_state_reader
+from .server import LOOPBACK_NAMES, Dashboard, make_server
+
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", required=True,
-                   help="frame source: sim:SCRIPT.toml, replay:DATA.h5, mhomeges:FILE.csv[.gz], ti:/dev/ttyUSB0, tlv:FILE.bin")
+                   help="frame source: sim:SCRIPT.toml, replay:DATA.h5, mhomeges:FILE.csv[.gz], ti:/dev/ttyUSB0, "
+                        "tlv:FILE.bin, mcap:FILE.mcap")
     p.add_argument("--cfg", dest="ti_cfg", default=None, help="TI mmWave .cfg sent to a ti: board")
+    p.add_argument("--no-config", action="store_true",
+                   help="ti: use a board that is already configured and streaming (nothing is sent to it)")
     p.add_argument("--seed", type=int, default=None, help="random seed of a sim: source")
     p.add_argument("--fast", action="store_true", help="run a sim:/replay: source as fast as possible, not in real time")
     p.add_argument("--segment", default=None,
@@ -40,6 +63,11 @@ def register(subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this computer only)")
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--record-dir", default=".", help="folder the Record panel writes its .h5 files into")
+    p.add_argument("--trail-frames", type=int, default=8,
+                   help="past frames the point-cloud views show, fading, behind the current one (0-100)")
+    p.add_argument("--rd-half-life-s", type=float, default=0.5,
+                   help="seconds in which the range-Doppler view of a vanished reflector fades to half (0-60)")
+    ros2_options.add_arguments(p)
     p.set_defaults(func=cmd_dashboard)
 
     c = subparsers.add_parser("collect", help="guided recording of labelled gestures into an HDF5 dataset",
@@ -55,22 +83,21 @@ def register(subparsers) -> None:
     c.add_argument("--countdown-s", type=float, default=3.0, help="seconds of 3, 2, 1 before each repetition")
     c.add_argument("--timeout-s", type=float, default=8.0, help="seconds to wait for the gesture before asking again")
     c.add_argument("--yes", action="store_true", help="accept every captured repetition without asking")
+    c.add_argument("--record", metavar="FILE.mcap",
+                   help="also record the streamed frames to an MCAP file (ROS 2 schemas), with the accepted "
+                        "repetitions' gestures as ground truth")
     c.set_defaults(func=cmd_collect)
 
 
 def open_frame_source(args) -> Any:
-    from ..io.sources import open_source
-
-    return open_source(args.source, realtime=not args.fast, ti_cfg=args.ti_cfg, seed=args.seed)
+    return open_source(args.source, realtime=not args.fast, ti_cfg=args.ti_cfg, seed=args.seed,
+                       configure=not args.no_config)
 
 
 def segmenter_factory(args, source) -> Callable[[], Any]:
     """Fresh GestureSegmenters for this source (the mhomeges preset bridges its empty frames)."""
-    from ..runtime.cli import segment_config
-    from ..runtime.segment import GestureSegmenter
-
     name = args.segment or ("mhomeges" if args.source.startswith("mhomeges:") else "default")
-    config = segment_config(name)
+    config = load_segment_config(name)
     return lambda: GestureSegmenter(config, source.frame_period_s)
 
 
@@ -85,21 +112,12 @@ def source_radar(spec: str, source: Any) -> tuple[Any, dict, float | None]:
     A sim: script names its radar and mounting height; a replay: dataset carries its radar
     config; the other sources get :data:`SOURCE_RADAR`, with the source's frame period.
     """
-    import dataclasses
-
-    from ..configio import ConfigError
-    from ..radar.config import RadarConfig
-
     scheme, _, path = spec.partition(":")
     if scheme == "sim":
-        from ..scene.script import load_script
-
         script = load_script(path)
         cfg = script.radar_config
         return cfg, cfg.to_dict(), script.radar.height_m
     if scheme == "replay":
-        from ..io.dataset import open_dataset
-
         stored = open_dataset(path, in_memory=False).radar_config
         try:
             cfg = RadarConfig.from_dict(stored)
@@ -117,37 +135,32 @@ def source_radar(spec: str, source: Any) -> tuple[Any, dict, float | None]:
 
 def allowed_hosts(bind: str) -> tuple[str, ...]:
     """Host names to answer to: the loopback names when bound to loopback, else any (the user chose a LAN)."""
-    from .server import LOOPBACK_NAMES
-
     if bind in LOOPBACK_NAMES:
         return LOOPBACK_NAMES
     return ("*",)
 
 
 def build_dashboard(args):
-    """(Dashboard, cleanup) from the ``waveman dashboard`` arguments; cleanup() closes source and sender."""
-    from ..robot.protocol import parse_address
-    from .live import FeatureView
-    from .robot_link import robot_state_reader
-    from .server import Dashboard
-
+    """(Dashboard, cleanup) from the ``waveman dashboard`` arguments; cleanup() closes the source, the
+    sender and the ``--ros2``/``--record`` outputs."""
     record_dir = Path(args.record_dir)
     if not record_dir.is_dir():
         raise ValueError(f"--record-dir: {record_dir} is not a folder")
     if not 0 < args.port < 65536:
         raise ValueError(f"--port: {args.port} is not a TCP port")
+    if not 0 <= args.trail_frames <= 100:
+        raise ValueError(f"--trail-frames: must be in 0..100, got {args.trail_frames}")
+    if not 0 <= args.rd_half_life_s <= 60:  # also refuses nan
+        raise ValueError(f"--rd-half-life-s: must be in 0..60 s, got {args.rd_half_life_s}")
+    domain = ros2_options.domain(args)
+    ros2_options.check_record(args.record)
     robot = robot_state_reader(*parse_address(args.robot)) if args.robot else None
     pipeline = recogniser_factory = None
     if not args.no_model:
-        from ..runtime.cli import load_pipeline
-        from ..runtime.serve import DecisionConfig, Recogniser
-
         pipeline = load_pipeline(args.model, args.threads)
         decision = DecisionConfig(confidence_threshold=args.threshold, cooldown_s=args.cooldown_s)
     sender = None
     if args.udp:
-        from ..robot.protocol import Sender, load_key
-
         sender = Sender(parse_address(args.udp), load_key(args.key_file), insecure=args.insecure)
     source = open_frame_source(args)  # opened now so a bad spec fails before the server starts
     new_segmenter = segmenter_factory(args, source)
@@ -155,22 +168,32 @@ def build_dashboard(args):
         seg = new_segmenter().config
         recogniser_factory = lambda: Recogniser(pipeline, source.frame_period_s, seg, decision)  # noqa: E731
     radar, radar_dict, height_m = source_radar(args.source, source)
-    dash = Dashboard(lambda: source, new_segmenter, recogniser_factory, features=FeatureView.for_pipeline(pipeline),
-                     sender=sender, robot_state=robot, radar=radar, radar_record=radar_dict, record_dir=record_dir,
-                     title=args.source, radar_height_m=height_m,
-                     allowed_hosts=allowed_hosts(args.host))
+    features = FeatureView.for_pipeline(pipeline)
+    outputs = open_outputs(ros2_domain=domain, record=args.record, frame_period_s=source.frame_period_s,
+                           source=args.source, wait_s=args.ros2_wait_s)
+    try:
+        dash = Dashboard(lambda: source, new_segmenter, recogniser_factory, features=features,
+                         sender=sender, robot_state=robot, radar=radar, radar_record=radar_dict, record_dir=record_dir,
+                         title=args.source, radar_height_m=height_m,
+                         allowed_hosts=allowed_hosts(args.host), trail_frames=args.trail_frames,
+                         range_doppler=RangeDopplerConfig.for_radar(radar, half_life_s=args.rd_half_life_s),
+                         outputs=outputs)
+    except BaseException:
+        if outputs is not None:
+            outputs.close()
+        raise
 
     def cleanup() -> None:
         source.close()
         if sender is not None:
             sender.close()
+        if outputs is not None:  # after the source thread ended: it writes to them
+            outputs.close()
 
     return dash, cleanup
 
 
 def cmd_dashboard(args) -> int:
-    from .server import make_server
-
     dash, cleanup = build_dashboard(args)
     print(f"waveman dashboard: http://{args.host}:{args.port}/  (source {args.source}; Ctrl-C stops)", file=sys.stderr)
     try:
@@ -224,14 +247,18 @@ class _Prompter:
 
 
 def cmd_collect(args) -> int:
-    from .collect import CollectionPlan, CollectionSession, check_output, parse_gestures
-    from .live import SourceRunner
-
     plan = CollectionPlan(out=args.out, gestures=parse_gestures(args.gestures), repetitions=args.repetitions,
                           participant=args.participant, position_name=args.position_name, posture=args.posture,
                           countdown_s=args.countdown_s, timeout_s=args.timeout_s)
     check_output(plan.out)
+    ros2_options.check_record(args.record)
     source = open_frame_source(args)
+    if getattr(source, "link", None) is not None:  # a live board: say when its link goes down and comes back
+        def say(link) -> None:
+            if link.notable:
+                print(f"\n  waveman collect: {link.describe()}", file=sys.stderr)
+
+        source.link.subscribe(say)
     prompter = _Prompter()
     session = CollectionSession(plan, segmenter_factory(args, source)(),
                                 radar_config=source_radar(args.source, source)[1],
@@ -242,7 +269,13 @@ def cmd_collect(args) -> int:
         ended.set()
         prompter.reviews.put(None)
 
-    runner = SourceRunner(source, [session.push], on_end=on_end)
+    listeners, recorder = [session.push], None
+    if args.record:  # opened last: nothing below fails before the loop, which closes it
+        outputs = open_outputs(record=args.record, frame_period_s=source.frame_period_s, source=args.source)
+        recorder = CollectRecorder(outputs, plan, hold_s(session.segmenter))
+        session.on_take = recorder.take
+        listeners.insert(0, lambda frame: session.done or recorder.frame(frame))  # the session's frames only
+    runner = SourceRunner(source, listeners, on_end=on_end)
     print(f"recording {plan.total} repetitions ({', '.join(plan.gestures)} x {plan.repetitions}) "
           f"of {plan.participant} at {plan.position_name!r} into {plan.out}", file=sys.stderr)
     runner.start()
@@ -264,6 +297,10 @@ def cmd_collect(args) -> int:
                 session.accept()
     finally:
         runner.stop()
+        if recorder is not None:
+            recorder.close()
+            recorder.outputs.close()
+            print(json.dumps(recorder.summary()), file=sys.stderr)
     print(session.prompt(), file=sys.stderr)
     if runner.error is not None:
         raise ValueError(f"--source {args.source}: {runner.error}")

@@ -138,13 +138,17 @@ class CollectionSession:
 
     ``segmenter`` is a fresh GestureSegmenter (``push(frame) -> list[Segment]``). ``on_change`` is
     called with :meth:`status` after every state change. ``auto_accept`` keeps every capture (for
-    unattended runs).
+    unattended runs). ``on_take(take, verdict)`` hears each repetition's fate: ``"captured"``,
+    then ``"accepted"`` (saved) or ``"discarded"`` (redo, stop, a failed write), as
+    ``collect --record`` labels the recorded frames with it.
     """
 
     def __init__(self, plan: CollectionPlan, segmenter: Any, radar_config: dict | None = None,
                  on_change: Callable[[dict], None] | None = None, auto_accept: bool = False,
-                 user_estimator: Callable[[Sequence[PointCloud]], dict | None] = measured_user):
+                 user_estimator: Callable[[Sequence[PointCloud]], dict | None] = measured_user,
+                 on_take: Callable[[Take, str], None] | None = None):
         self.plan = plan
+        self.on_take = on_take
         #: values of the output file's extra meta columns in our rows (see check_output)
         self.fill = check_output(plan.out, radar_config)
         self.segmenter = segmenter
@@ -212,6 +216,10 @@ class CollectionSession:
         if self.on_change is not None:
             self.on_change(self.status())
 
+    def _verdict(self, take: Take, verdict: str) -> None:
+        if self.on_take is not None:
+            self.on_take(take, verdict)
+
     # -- the stream ------------------------------------------------------------------
     def push(self, frame: PointCloud) -> None:
         """Feed one live frame (the segmenter sees every frame so its background estimate stays warm)."""
@@ -253,6 +261,7 @@ class CollectionSession:
 
     def _capture(self, frames: list[PointCloud]) -> None:
         self.take = Take(self.gesture, self.repetition, frames, self.user_estimator(frames))
+        self._verdict(self.take, "captured")
         if self.auto_accept:
             self.accept()
         else:
@@ -285,8 +294,10 @@ class CollectionSession:
                                attrs={"source": "waveman collect"})
             except Exception as exc:
                 self.error = f"writing {self.plan.out}: {exc}"
+                self._verdict(take, "discarded")
                 self._enter("error", self.error)
                 raise
+            self._verdict(take, "accepted")
             self.saved += 1
             self.repetition += 1
             if self.repetition >= self.plan.repetitions:
@@ -302,13 +313,16 @@ class CollectionSession:
         with self._lock:
             if self.state != "review":
                 raise RuntimeError(f"redo: nothing to redo (state {self.state})")
-            self.take = None
+            take, self.take = self.take, None
+            self._verdict(take, "discarded")
             self._enter("countdown", "redo")
 
     def stop(self) -> None:
         with self._lock:
             if not self.done:
-                self.take = None
+                take, self.take = self.take, None
+                if take is not None:
+                    self._verdict(take, "discarded")
                 self._enter("stopped", "stopped")
 
 

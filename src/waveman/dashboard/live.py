@@ -9,6 +9,7 @@ and aligned time-spectrograms of that segment (the network's input channels).
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import logging
 import math
@@ -20,11 +21,17 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..radar.pointcloud import PointCloud
+from ..runtime.serve import Decision
 
 log = logging.getLogger("waveman.dashboard")
 
 #: Decisions kept for the page's history list.
 HISTORY_LENGTH = 10
+
+#: Spectrogram channel -> (the quantity on its bin axis, its unit), for the page's axes.
+CHANNEL_AXES = {"RT": ("range", "m"), "DT": ("Doppler", "m/s"), "HT": ("azimuth", "deg"),
+                "ET": ("elevation", "deg"), "XT": ("x", "m"), "YT": ("y", "m"), "ZT": ("z", "m"),
+                "ST": ("SNR", "dB")}
 
 
 def dumps(message: dict) -> str:
@@ -80,6 +87,14 @@ def centroid_user(frames: Sequence[PointCloud]) -> dict | None:
             "elevation_deg": math.degrees(math.asin(z / r)) if r > 0 else 0.0, "x": x, "y": y, "z": z}
 
 
+def duration_s(frames: Sequence[PointCloud]) -> float:
+    """Time the frames cover: n frames of the mean spacing of their timestamps (0 for one frame)."""
+    if len(frames) < 2:
+        return 0.0
+    span = float(frames[-1].timestamp) - float(frames[0].timestamp)
+    return max(span, 0.0) * len(frames) / (len(frames) - 1)
+
+
 def frame_message(frame: PointCloud, fps: float | None, active: bool) -> dict:
     return {
         "type": "frame", "i": int(frame.frame_index), "t": float(frame.timestamp), "n": len(frame),
@@ -105,11 +120,15 @@ def heatmap(spec: np.ndarray) -> dict:
 
 @dataclass
 class FeatureView:
-    """Raw and aligned spectrograms of a segment, the way the pipeline computes them."""
+    """Raw and aligned spectrograms of a segment, the way the pipeline computes them.
+
+    ``config`` (the FeatureConfig) gives the bin axes: each channel's quantity, unit and range.
+    """
 
     spectrogram_fn: Callable[[list[PointCloud]], np.ndarray]
     align_fn: Callable[[list[PointCloud]], Any] | None
     channels: tuple[str, ...]
+    config: Any = None
 
     @classmethod
     def for_pipeline(cls, pipeline: Any = None) -> "FeatureView":
@@ -124,16 +143,30 @@ class FeatureView:
         ac = ac if isinstance(ac, AlignConfig) else AlignConfig()
         method = getattr(spec, "align_method", "paper")
         return cls(lambda fr: spectrograms(fr, fc), lambda fr: align(fr, config=ac, method=method),
-                   tuple(fc.channels))
+                   tuple(fc.channels), fc)
+
+    def axes(self) -> list[dict] | None:
+        """Per channel: ``quantity``, ``unit``, ``lo``, ``hi`` of its bin axis (None without a config)."""
+        if self.config is None:
+            return None
+        out = []
+        for c in self.channels:
+            edges = self.config.edges(c)
+            quantity, unit = CHANNEL_AXES.get(c, (c, ""))
+            out.append({"channel": c, "quantity": quantity, "unit": unit, "lo": float(edges[0]),
+                        "hi": float(edges[-1])})
+        return out
 
     def compute(self, frames: list[PointCloud]) -> dict:
         raw = self.spectrogram_fn(frames)
         out: dict[str, Any] = {"channels": list(self.channels) or [f"ch{i}" for i in range(len(raw))],
-                               "raw": heatmap(raw), "aligned": None}
+                               "axes": self.axes(), "raw": {**heatmap(raw), "duration_s": duration_s(frames)},
+                               "aligned": None}
         if self.align_fn is not None:
             aligned = self.align_fn(frames)
             if getattr(aligned, "usable", True) and getattr(aligned, "frames", None):
-                out["aligned"] = heatmap(self.spectrogram_fn(list(aligned.frames)))
+                out["aligned"] = {**heatmap(self.spectrogram_fn(list(aligned.frames))),
+                                  "duration_s": duration_s(list(aligned.frames))}
             out["user"] = user_to_dict(getattr(aligned, "user", None))
         return out
 
@@ -163,13 +196,20 @@ class LiveProcessor:
     pipeline + rejection + cooldown: the decisions ``waveman serve`` makes); without one, a bare
     ``segmenter`` still shows the segments and their spectrograms. ``sender`` (a
     :class:`~waveman.robot.protocol.Sender`) sends accepted gestures to a robot bridge.
+    ``range_doppler`` (a :class:`~waveman.dashboard.rangedoppler.RangeDopplerMap`) adds the
+    decaying range-Doppler map to every frame message (``rd``). ``outputs`` (a
+    :class:`waveman.ros2.outputs.Outputs`: ``--ros2``, ``--record``) gets each decision as
+    ``waveman serve`` gives it (:func:`serve_decision`); the frames reach it from the source thread.
     ``emit(channel, message_dict)`` receives every message.
     """
 
     def __init__(self, emit: Callable[[str, dict], None], recogniser: Any = None, segmenter: Any = None,
                  features: FeatureView | None = None, sender: Any = None, sender_lock: threading.Lock | None = None,
-                 hold_commands: Callable[[], str | None] | None = None, history: int = HISTORY_LENGTH):
+                 hold_commands: Callable[[], str | None] | None = None, history: int = HISTORY_LENGTH,
+                 range_doppler: Any = None, outputs: Any = None):
         self.emit = emit
+        self.outputs = outputs
+        self.range_doppler = range_doppler
         self.recogniser = recogniser
         self.segmenter = recogniser.segmenter if recogniser is not None else segmenter
         self.features = features
@@ -200,7 +240,11 @@ class LiveProcessor:
             decisions = []
         for d in decisions:
             self.publish_decision(d, t0)
-        self.emit("frame", frame_message(frame, self._fps(), segmenter_active(self.segmenter)))
+        msg = frame_message(frame, self._fps(), segmenter_active(self.segmenter))
+        if self.range_doppler is not None:
+            self.range_doppler.push(frame)
+            msg["rd"] = self.range_doppler.message()
+        self.emit("frame", msg)
 
     def publish_decision(self, d: Any, t0: float) -> dict:
         """Send an accepted gesture on, then publish the decision with its latency and spectrograms.
@@ -224,6 +268,9 @@ class LiveProcessor:
         elif accepted:
             reason = "accepted (no robot link)"
         latency_ms = (time.perf_counter() - t0) * 1e3
+        if self.outputs is not None:  # as serve: a gesture the robot link failed to take is not "sent"
+            self.outputs.decision(serve_decision(d, accepted and (sent or self.sender is None), reason, seq,
+                                                 latency_ms / 1e3))
         frames = segment_frames(d.segment)
         summary = d.segment.summary() if hasattr(d.segment, "summary") else {}
         msg: dict[str, Any] = {
@@ -251,21 +298,36 @@ class LiveProcessor:
         return msg
 
 
+def serve_decision(d: Any, sent: bool, reason: str, seq: int | None, processing_s: float) -> Decision:
+    """The dashboard's decision as the runtime's :class:`~waveman.runtime.serve.Decision`, what the
+    ROS 2 outputs publish (without a model: label ``none``, the segment and its reason)."""
+    if isinstance(d, Decision):
+        return dataclasses.replace(d, sent=sent, reason=reason, seq=seq, processing_s=processing_s)
+    return Decision(str(d.label), float(d.confidence), sent, reason, d.segment, predicted=str(d.predicted),
+                    user=user_to_dict(d.user), seq=seq, processing_s=processing_s)
+
+
 class SourceRunner:
     """Iterate a frame source in a daemon thread and hand each frame to the listeners.
 
-    ``stop()`` asks the loop to end after the current frame and closes the source.
+    ``truth_listeners`` get ``(frame, ground truth or None)`` first (the source's
+    ``frames_with_truth()`` where it has one). ``stop()`` asks the loop to end after the current
+    frame and closes the source.
     """
 
     def __init__(self, source: Any, listeners: Sequence[Callable[[PointCloud], None]],
-                 on_end: Callable[[BaseException | None], None] | None = None, name: str = "waveman-source"):
+                 on_end: Callable[[BaseException | None], None] | None = None, name: str = "waveman-source",
+                 truth_listeners: Sequence[Callable[[PointCloud, dict | None], None]] = ()):
         self.source = source
         self.listeners = list(listeners)
+        self.truth_listeners = list(truth_listeners)
         self.on_end = on_end
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.error: BaseException | None = None
         self.frames = 0
+        #: time.monotonic() of the last frame (None before the first)
+        self.last_frame_at: float | None = None
 
     def start(self) -> "SourceRunner":
         self._thread.start()
@@ -276,11 +338,16 @@ class SourceRunner:
         return self._thread.is_alive()
 
     def _run(self) -> None:
+        with_truth = getattr(self.source, "frames_with_truth", None)
         try:
-            for frame in self.source:
+            items = with_truth() if self.truth_listeners and with_truth else ((f, None) for f in self.source)
+            for frame, truth in items:
                 if self._stop.is_set():
                     break
                 self.frames += 1
+                self.last_frame_at = time.monotonic()
+                for fn in self.truth_listeners:
+                    fn(frame, truth)
                 for fn in self.listeners:
                     fn(frame)
         except BaseException as exc:  # reported to on_end, the thread must not die silently

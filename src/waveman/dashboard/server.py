@@ -9,7 +9,11 @@ Live data flow: the source thread (:class:`~waveman.dashboard.live.SourceRunner`
 :class:`~waveman.dashboard.hub.Hub` -> one latest-value slot per client per channel -> the
 client's sender task. A slow browser therefore sees fewer frames, never a growing queue.
 
-HTTP API: ``GET /api/layout`` (field of view, P1-P6), ``GET /api/status`` (clients, tasks, drops),
+The ``link`` channel carries the radar and robot link states (:mod:`~waveman.dashboard.links`,
+:class:`~waveman.dashboard.robot_link.RobotLink`) every :data:`LINK_PERIOD_S`.
+
+HTTP API: ``GET /api/layout`` (field of view, P1-P6, trail length, range-Doppler axes),
+``GET /api/status`` (clients, tasks, drops, links),
 ``GET /api/record``, ``POST /api/record/start`` (JSON plan), ``POST /api/record/accept|redo|stop``.
 """
 
@@ -20,6 +24,7 @@ import contextlib
 import logging
 import re
 import threading
+import time
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
@@ -34,7 +39,10 @@ from ..radar.config import RadarConfig
 from .collect import CollectionPlan, CollectionSession, check_output
 from .hub import ClientSlot, Hub
 from .layout import room_layout
+from .links import radar_link
 from .live import FeatureView, LiveProcessor, SourceRunner, dumps
+from .rangedoppler import RangeDopplerConfig, RangeDopplerMap
+from .robot_link import RobotLink
 
 log = logging.getLogger("waveman.dashboard")
 
@@ -48,6 +56,11 @@ LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 #: Seconds between two robot state polls.
 ROBOT_POLL_S = 0.25
+#: Seconds between two link-state messages.
+LINK_PERIOD_S = 0.25
+#: Past frames the point-cloud views show behind the current one, fading (``--trail-frames``).
+TRAIL_FRAMES = 8
+MAX_TRAIL_FRAMES = 100
 
 
 class Dashboard:
@@ -58,6 +71,11 @@ class Dashboard:
     ``recogniser_factory()`` makes the runtime's Recogniser (segmenter + pipeline + rejection);
     ``sender`` (a robot.protocol.Sender) sends accepted gestures and heartbeats to a bridge;
     ``robot_state()`` returns the robot bridge's state as a dict (polled in a worker thread).
+    ``trail_frames``: past frames drawn, fading, behind the current one (0 to
+    :data:`MAX_TRAIL_FRAMES`); ``range_doppler``: the range-Doppler view's axes and half-life
+    (default: the radar's unambiguous range and velocity). ``outputs`` (a
+    :class:`waveman.ros2.outputs.Outputs`, ``--ros2`` / ``--record``) gets every frame with its
+    ground truth and every decision, as in ``waveman serve``; its owner closes it.
     """
 
     def __init__(self, source_factory: Callable[[], Any], segmenter_factory: Callable[[], Any],
@@ -65,7 +83,14 @@ class Dashboard:
                  sender: Any = None, robot_state: Callable[[], dict] | None = None,
                  radar: RadarConfig | None = None, radar_record: dict | None = None,
                  record_dir: str | Path = ".", title: str = "",
-                 radar_height_m: float | None = None, allowed_hosts: tuple[str, ...] = LOOPBACK_NAMES):
+                 radar_height_m: float | None = None, allowed_hosts: tuple[str, ...] = LOOPBACK_NAMES,
+                 trail_frames: int = TRAIL_FRAMES, range_doppler: RangeDopplerConfig | None = None,
+                 outputs: Any = None):
+        if not isinstance(trail_frames, int) or isinstance(trail_frames, bool) \
+                or not 0 <= trail_frames <= MAX_TRAIL_FRAMES:
+            raise ValueError(f"trail_frames: must be an integer in 0..{MAX_TRAIL_FRAMES}, got {trail_frames!r}")
+        self.trail_frames = trail_frames
+        self.outputs = outputs
         self.source_factory = source_factory
         self.allowed_hosts = tuple(allowed_hosts)
         self.segmenter_factory = segmenter_factory
@@ -74,7 +99,9 @@ class Dashboard:
         self.sender = sender
         self.heartbeat = None
         self.robot_state = robot_state
+        self.robot_link = RobotLink()
         self.radar = radar or RadarConfig()
+        self.range_doppler = range_doppler or RangeDopplerConfig.for_radar(self.radar)
         #: the radar_config written into recorded files (the source's, as complete as it is known)
         self.radar_record = radar_record if radar_record is not None else self.radar.to_dict()
         self.record_dir = Path(record_dir)
@@ -123,6 +150,21 @@ class Dashboard:
                 "source_error": self.source_error, "model": self.recogniser_factory is not None,
                 "robot": self.robot_state is not None, "sending": self.sender is not None}
 
+    def link_message(self) -> dict:
+        """The radar and robot links, as the page's header shows them."""
+        runner = self.runner
+        age = None if runner is None or runner.last_frame_at is None else time.monotonic() - runner.last_frame_at
+        radar = radar_link(runner.source if runner else None, runner.frames if runner else 0, age,
+                           self.source_ended, self.source_error, self.radar.frame_period_s)
+        if self.robot_state is not None:
+            robot = self.robot_link.status()
+        elif self.sender is not None:  # UDP only: nothing answers, so nothing says the robot is up
+            host, port = self.sender.target
+            robot = {"state": "unknown", "detail": f"sending to {host}:{port}, no --robot state link"}
+        else:
+            robot = {"state": "none", "detail": "no robot"}
+        return {"type": "link", "radar": radar, "robot": robot}
+
     # -- lifecycle ----------------------------------------------------------------------
     async def _start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -130,7 +172,8 @@ class Dashboard:
         lock = threading.Lock()
         self.processor = LiveProcessor(self.emit, recogniser, None if recogniser else self.segmenter_factory(),
                                        self.features, sender=self.sender, sender_lock=lock,
-                                       hold_commands=self._hold_commands)
+                                       hold_commands=self._hold_commands,
+                                       range_doppler=RangeDopplerMap(self.range_doppler), outputs=self.outputs)
         listeners = [self.processor.push, self._on_frame_record]
         if self.sender is not None:
             from ..runtime.serve import Heartbeat
@@ -138,11 +181,13 @@ class Dashboard:
             self.heartbeat = Heartbeat(self.sender, lock=lock).start()
             listeners.append(lambda frame: self.heartbeat.progress())
         source = self.source_factory()
-        self.runner = SourceRunner(source, listeners, on_end=self._on_source_end)
+        self.runner = SourceRunner(source, listeners, on_end=self._on_source_end,
+                                   truth_listeners=[self.outputs.frame] if self.outputs is not None else ())
         self.emit("status", self.status_message())
         self.runner.start()
         if self.robot_state is not None:
             self._spawn(self._poll_robot())
+        self._spawn(self._publish_links())
 
     async def _stop(self) -> None:
         if self.runner is not None:
@@ -166,10 +211,17 @@ class Dashboard:
             try:
                 state = await loop.run_in_executor(None, self.robot_state)
                 msg = {"type": "robot", "ok": True, "state": state}
+                self.robot_link.polled()
             except Exception as exc:  # robot down or not answering: shown on the page, not fatal
                 msg = {"type": "robot", "ok": False, "error": f"{type(exc).__name__}: {exc}"}
+                self.robot_link.polled(msg["error"])
             self.hub.publish("robot", dumps(msg))
             await asyncio.sleep(ROBOT_POLL_S)
+
+    async def _publish_links(self) -> None:
+        while True:
+            self.hub.publish("link", dumps(self.link_message()))
+            await asyncio.sleep(LINK_PERIOD_S)
 
     # -- the app ----------------------------------------------------------------------
     def _build_app(self) -> FastAPI:
@@ -197,13 +249,15 @@ class Dashboard:
 
         @app.get("/api/layout")
         async def layout():
-            return room_layout(self.radar, self.radar_height_m)
+            return {**room_layout(self.radar, self.radar_height_m), "trail_frames": self.trail_frames,
+                    "range_doppler": self.range_doppler.to_dict()}
 
         @app.get("/api/status")
         async def status():
             return {**self.status_message(), **self.hub.stats(), "tasks": len(asyncio.all_tasks()),
                     "frames": self.runner.frames if self.runner else 0,
-                    "decisions": self.processor.decisions if self.processor else 0}
+                    "decisions": self.processor.decisions if self.processor else 0,
+                    "link": {k: v for k, v in self.link_message().items() if k != "type"}}
 
         @app.get("/api/record")
         async def record_status():

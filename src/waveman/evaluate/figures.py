@@ -7,15 +7,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
+import matplotlib
 import numpy as np
+
+matplotlib.use("Agg")  # files only, no display
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+
+from ..features import figures as ff  # noqa: E402
+from ..features import report as fr  # noqa: E402
+from ..features.align import AlignConfig, align  # noqa: E402
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     return plt
 
 
@@ -100,8 +103,6 @@ def scatter_raw_vs_aligned(dataset, path: str | Path, gesture: str | None = None
                            method: str = "paper", max_points: int = 4000) -> Path:
     """Fig. 9a-like: the points of one instance of a gesture at every position (and a few free
     positions), raw (left) and after alignment (right), colour = position."""
-    from ..features.align import AlignConfig, align
-
     plt = _plt()
     meta = dataset.meta
     kind = np.asarray(meta.get("kind", np.array(["gesture"] * len(dataset))))
@@ -149,9 +150,6 @@ def fig4(dataset, out_dir: str | Path, max_per_group: int = 12, seed: int = 0,
          channels: Sequence[str] = ("DT", "XT", "ZT")) -> tuple[list[Path], dict[str, dict[str, float]]]:
     """Fig. 4-like panels: spectrograms of one gesture at every position raw vs aligned, and the
     t-SNE manifold raw vs aligned with IGD / CentroidSpread / CSI. Returns (paths, metrics)."""
-    from ..features import figures as ff
-    from ..features import report as fr
-
     out = Path(out_dir)
     rows = fr.select(dataset.meta, max_per_group, seed=seed)
     c = fr.compute(dataset, rows, progress=False, other_users=False)

@@ -7,7 +7,7 @@ seeds, ``std`` holds the standard deviations, ``per_seed`` the single runs)::
         "cross_position": [{"train": ["P1"], "method": "ours" | "baseline", "per_position": {"P1": acc, ...},
                             "seen_mean": acc, "unseen_mean": acc | null, "gap": seen - unseen | null,
                             "std": {...same keys...}, "per_seed": [{"seed": s, ...}]}, ...],
-        "ablation":   [{"row": "w/ Alignment", "method": variant, "train": [...], "per_position": {...},
+        "ablation":   [{"row": "w/ Alignment", "method": name, "train": [...], "per_position": {...},
                         "train_mean": acc, "test_mean": acc, "gap": .., "std": {...}, "per_seed": [...]}, ...],
         "comparison": [{"row": "DI-Gesture", "method": "di-gesture", ... as ablation ..., "random_mean": acc}, ...]},
      (every row also has "reject_rate", "unseen_none_rate": unseen-position gestures answered "none",
@@ -24,13 +24,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from .protocol import ABLATION_ROWS, COMPARISON_ROWS, POSITIONS, TEST_FOLD, THREE, TRAIN_SETS, JobResult
+from ..methods import ABLATION_ROWS, COMPARISON_ROWS
+from .protocol import POSITIONS, TEST_FOLD, THREE, TRAIN_SETS, JobResult
 
 #: Paper, Table I (per position, B / O) and Table II, in percent; train set size -> values.
 PAPER_TABLE1: dict[int, dict[str, dict[str, float | None]]] = {
@@ -47,7 +49,7 @@ PAPER_TABLE1: dict[int, dict[str, dict[str, float | None]]] = {
     6: {"baseline": {"P1": 98.18, "P2": 100.00, "P3": 98.14, "P4": 97.80, "P5": 97.17, "P6": 98.50, "seen": 98.30, "unseen": None, "gap": None},
         "ours": {"P1": 98.77, "P2": 98.97, "P3": 97.78, "P4": 99.57, "P5": 98.60, "P6": 95.63, "seen": 98.22, "unseen": None, "gap": None}},
 }
-#: Paper, Table III (train P1,P3,P5): variant -> (P1, P3, P5, P2, P4, P6, train-mean, test-mean, gap).
+#: Paper, Table III (train P1,P3,P5): method -> (P1, P3, P5, P2, P4, P6, train-mean, test-mean, gap).
 PAPER_ABLATION: dict[str, tuple[float, ...]] = {
     "baseline": (97.40, 97.76, 99.06, 60.47, 63.44, 78.44, 98.40, 67.45, 30.95),
     "alignment": (98.28, 96.84, 98.60, 97.12, 95.75, 89.87, 97.90, 94.25, 3.65),
@@ -55,7 +57,7 @@ PAPER_ABLATION: dict[str, tuple[float, ...]] = {
     "attention": (97.66, 97.83, 99.37, 72.12, 68.54, 75.75, 98.29, 72.14, 26.15),
     "ours": (97.78, 99.05, 98.60, 97.26, 96.09, 94.46, 98.48, 95.94, 2.54),
 }
-#: Paper, Table IV: variant -> (P1, P3, P5, P2, P4, P6, train-mean, test-mean, gap, random-mean).
+#: Paper, Table IV: method -> (P1, P3, P5, P2, P4, P6, train-mean, test-mean, gap, random-mean).
 PAPER_COMPARISON: dict[str, tuple[float, ...]] = {
     "ts-drspa": (96.91, 96.53, 96.97, 83.70, 80.78, 75.69, 96.80, 80.06, 16.74, 63.43),
     "di-gesture": (94.33, 96.18, 95.15, 77.53, 75.68, 58.56, 95.22, 70.59, 24.63, 76.12),
@@ -101,7 +103,7 @@ def build(results: Sequence[JobResult], dataset: dict[str, str], preset: str, co
     """``results.json`` content from the job results (any subset of tables)."""
     by: dict[tuple[tuple[str, ...], str], list[JobResult]] = {}
     for r in results:
-        by.setdefault((tuple(r.job.train), r.job.variant), []).append(r)
+        by.setdefault((tuple(r.job.train), r.job.method), []).append(r)
     tables: dict[str, list[dict[str, Any]]] = {"cross_position": [], "ablation": [], "comparison": []}
     for tr in TRAIN_SETS:
         for v in ("baseline", "ours"):
@@ -124,8 +126,6 @@ def build(results: Sequence[JobResult], dataset: dict[str, str], preset: str, co
 
 
 def machine() -> str:
-    import os
-
     return f"{platform.node() or 'host'}: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), " \
            f"Python {platform.python_version()}, {platform.system()} {platform.release()}"
 

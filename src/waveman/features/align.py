@@ -373,17 +373,6 @@ def _centre(pts: np.ndarray, config: AlignConfig) -> None:
     _set_cartesian(pts, pts[:, X] - c[0], pts[:, Y] - c[1] + config.reference_distance_m, pts[:, Z] - c[2])
 
 
-def turn(pts: np.ndarray, yaw_rad: float) -> None:
-    """The aligned instance ``pts`` (table rows, in place) turned by ``yaw_rad`` about the vertical axis
-    through its centroid: the same gesture made facing that far off the radar's axis. The radial
-    velocities stay as measured (the tangential part of the motion, which a turn would bring into
-    view, was never measured)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    cx, cy = pts[:, X].mean(), pts[:, Y].mean()
-    dx, dy = pts[:, X] - cx, pts[:, Y] - cy
-    _set_cartesian(pts, cx + c * dx - s * dy, cy + s * dx + c * dy, pts[:, Z].copy())
-
-
 def _denoise(pts: np.ndarray, offsets: np.ndarray, config: AlignConfig) -> tuple[np.ndarray, np.ndarray, bool]:
     mask = dominant_cluster(pts[:, [X, Y, Z]], config.dbscan_eps_m, config.dbscan_min_samples,
                             config.dbscan_backend, weights=np.maximum(pts[:, A], 0.0))

@@ -7,8 +7,7 @@ the same gesture made at R' instead of R reaches the radar with every reflection
 
 and the detector, whose threshold does not move, reports only the reflections still above it. What
 goes first is the dim: the weakly reflecting parts of the arm and the slow start and end of the
-motion, so the instance also gets shorter, as the far recordings of mHomeGes are
-(docs/mhomeges.md, "Far repetitions are cut shorter").
+motion, so the instance also gets shorter, as the far recordings of mHomeGes are.
 
 :func:`attenuate` applies ``L`` to one instance: every point's SNR drops by ``L`` and its amplitude
 (a voltage, :mod:`waveman.radar.dsp`) by ``L / 2``, the points under the threshold are removed, and
@@ -17,8 +16,8 @@ segmentation cuts repetitions at runs of empty frames. The threshold is by defau
 in the instance (the detector's own is at most that).
 
 On mHomeGes the recorded far clouds hold more points, and brighter ones, than this predicts from
-the near ones (docs/mhomeges.md, "Farther views of the training instances"): the views are a
-thinning ordered by brightness, not a copy of the far recordings.
+the near ones: an attenuated instance is a thinning ordered by brightness, not a copy of a far
+recording (docs/tried.md, "farther views").
 """
 
 from __future__ import annotations

@@ -1,9 +1,21 @@
 """`waveman features`: spectrogram figures, manifold, consistency metrics and alignment accuracy
-of a dataset (heavy imports stay inside the handler)."""
+of a dataset."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from ..configio import read_toml
+from ..io.dataset import open_dataset
+from ..io.mhomeges import load_samples
+from .align import AlignConfig
+from .figures import manifold, spectrogram_panels
+from .report import (SampleSet, channel_triples, compute, logistic_accuracy, manifold_embeddings, select, summarise,
+                     sweep)
+from .report_md import markdown, sweep_markdown
+from .spectrogram import FeatureConfig
 
 
 def register(subparsers) -> None:
@@ -42,25 +54,12 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from ..configio import read_toml
-    from ..io.dataset import open_dataset
-    from .align import AlignConfig
-    from .report import (channel_triples, compute, logistic_accuracy, manifold_embeddings, markdown, select,
-                         summarise, sweep, sweep_markdown)
-    from .spectrogram import FeatureConfig
-
     if args.max_per_group < 1:
         raise ValueError("--max-per-group: must be >= 1")
     align_cfg = AlignConfig.from_dict(read_toml(args.align).get("align", {})) if args.align else AlignConfig()
     channels = tuple(args.channels.split(",")) if args.channels else FeatureConfig().channels
     FeatureConfig(channels=channels)  # validates the names
     if args.mhomeges:
-        from ..io.mhomeges import load_samples
-        from .report import SampleSet
-
         distances = [float(d) for d in args.distances.split(",")]
         users = args.users.split(",") if args.users else None
         ds = SampleSet(load_samples(args.mhomeges, distances=distances, users=users),
@@ -107,8 +106,6 @@ def run(args: argparse.Namespace) -> int:
         summary["sweep"] = sweep(ds, rows, align_cfg, args.method, channels, train)
         text += "\nAlignConfig sweep (one parameter at a time, medians over positions):\n\n" + sweep_markdown(summary["sweep"])
     if not args.no_figures:
-        from .figures import manifold, spectrogram_panels
-
         gesture = args.gesture or sorted(set(c.gesture))[0]
         spectrogram_panels(c, gesture, channels, out / "fig4_spectrograms.png")
         manifold(c, channels, emb, summary["metrics_manifold"], out / "manifold.png")

@@ -17,6 +17,7 @@ Two backends give DBSCAN labels for an (N, 3) cloud in metres:
 from __future__ import annotations
 
 import numpy as np
+from sklearn.cluster import DBSCAN
 
 #: Bounding boxes up to this many cells use a dense lookup table (1 MB of int64).
 _MAX_LOOKUP_CELLS = 131_072
@@ -35,8 +36,6 @@ def dbscan_labels(xyz: np.ndarray, eps_m: float, min_samples: int, backend: str 
     if len(xyz) == 0:
         return np.zeros(0, np.int64)
     if backend == "sklearn":
-        from sklearn.cluster import DBSCAN
-
         return DBSCAN(eps=eps_m, min_samples=min_samples).fit_predict(xyz).astype(np.int64)
     if backend != "grid":
         raise ValueError(f"dbscan_labels: backend {backend!r} is not one of grid, sklearn")

@@ -6,9 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
+import matplotlib
 import numpy as np
 
-from .report import Computed
+matplotlib.use("Agg")  # files only, no display
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+
+from .report import Computed  # noqa: E402
 
 
 def _positions(c: Computed) -> list[str]:
@@ -18,11 +22,6 @@ def _positions(c: Computed) -> list[str]:
 def spectrogram_panels(c: Computed, gesture: str, channels: Sequence[str], path: str | Path) -> Path:
     """Rows: each channel raw, then aligned; columns: positions. One sample per position (the
     first of the participant seen at most positions)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     positions = _positions(c)
     g = c.gesture == gesture
     if not g.any():
@@ -61,11 +60,6 @@ def manifold(c: Computed, channels: Sequence[str], embeddings: dict[str, np.ndar
              metrics: dict[str, dict[str, float]], path: str | Path) -> Path:
     """The t-SNE manifold of :func:`~waveman.features.report.manifold_embeddings`; colour =
     gesture, marker = position; ``metrics`` (per raw/aligned) in the titles."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     gestures = sorted(np.unique(c.gesture))
     positions = _positions(c)
     markers = "os^Dv<>P*X"

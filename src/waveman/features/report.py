@@ -10,16 +10,19 @@
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
+from sklearn.linear_model import LogisticRegression
+from sklearn.manifold import TSNE
 
+from ..progress import bar as progress_bar
 from .align import USER_ESTIMATORS, AlignConfig, align
 from .metrics import consistency_metrics
 from .spectrogram import CHANNELS, FeatureConfig, spectrograms
+from .table import frame_of
 
 #: The seven channels of the paper (Section III-C); ST, the points' SNR, is left out of this report.
 ALL_CHANNELS = tuple(c for c in CHANNELS if c != "ST")
@@ -56,8 +59,6 @@ class Computed:
 def lateral_travel(aligned) -> float:
     """Lateral (x) travel over the instance [m]: slope of a line fitted to every point's x against
     its frame number, times the frames spanned. A swipe's sign must survive alignment."""
-    from .table import frame_of
-
     pts, offsets = aligned.points, aligned.offsets
     if len(pts) < 2:
         return float("nan")
@@ -99,8 +100,6 @@ def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig()
     """Raw and aligned spectrograms (all channels) and user estimates for ``rows``
     (``frames``: the instances of ``rows`` already read, to skip the file; ``other_users``: also
     the estimates of the point estimators not configured)."""
-    from tqdm import tqdm
-
     raw_cfg = FeatureConfig.preset("raw").replace(channels=ALL_CHANNELS, bins=bins, time_steps=time_steps,
                                                   weight=weight)
     al_cfg = FeatureConfig.preset("aligned", align_config.reference_distance_m).replace(
@@ -120,7 +119,7 @@ def compute(dataset, rows: np.ndarray, align_config: AlignConfig = AlignConfig()
     reasons: dict[str, int] = {}
     travel = np.full((n, 2), np.nan)
     spent = 0.0
-    for k, i in enumerate(tqdm(rows, desc=f"features ({method})", disable=not progress, unit="sample")):
+    for k, i in enumerate(progress_bar(rows, progress, desc=f"features ({method})", unit="sample")):
         inst = dataset[int(i)].frames if frames is None else frames[k]
         if with_raw:  # raw = the same cleaning (finite, moving points) without geometric alignment
             plain = align(inst, align_config, method="none")
@@ -284,8 +283,6 @@ def channel_triples(c: Computed, which: str = "aligned", train: Sequence[str] = 
 def logistic_accuracy(x: np.ndarray, gesture: np.ndarray, position: np.ndarray, train: Sequence[str],
                       seed: int = 0) -> tuple[float, dict[str, float]]:
     """Same protocol with a multinomial logistic regression on the flattened spectrograms."""
-    from sklearn.linear_model import LogisticRegression
-
     x = x.reshape(len(x), -1)
     tr = np.isin(position, list(train))
     clf = LogisticRegression(max_iter=300, C=1.0, random_state=seed).fit(x[tr], gesture[tr])
@@ -304,8 +301,6 @@ def metrics_of(specs: np.ndarray, gesture: np.ndarray, position: np.ndarray) -> 
 def manifold_embeddings(c: Computed, channels: Sequence[str], seed: int = 0) -> dict[str, np.ndarray]:
     """The 2-D t-SNE manifold of the z-scored spectrograms (the paper's Fig. 4 view): ``raw`` of
     every sample, ``aligned`` of the usable ones."""
-    from sklearn.manifold import TSNE
-
     out = {}
     for which in ("raw", "aligned"):
         ok = np.ones(len(c.index), bool) if which == "raw" else c.usable
@@ -390,12 +385,10 @@ def sweep(dataset, rows: np.ndarray, base: AlignConfig, method: str, channels: S
           train: Sequence[str] = ("P1",), progress: bool = True) -> list[dict[str, Any]]:
     """For each variation in :data:`SWEEP`: median (over positions) of the per-position median
     user-position errors, nearest-centroid unseen accuracy and the consistency metrics."""
-    from tqdm import tqdm
-
-    frames = [dataset[int(i)].frames for i in tqdm(rows, desc="reading", disable=not progress, unit="sample")]
+    frames = [dataset[int(i)].frames for i in progress_bar(rows, progress, desc="reading", unit="sample")]
     out = []
     variants = [(k, v) for k, values in SWEEP for v in values]
-    for key, value in tqdm(variants, desc="sweep", disable=not progress):
+    for key, value in progress_bar(variants, progress, desc="sweep"):
         cfg = base.replace(**{key: value})
         c = compute(dataset, rows, cfg, method, frames=frames, with_raw=False, progress=False, other_users=False)
         ok = c.usable
@@ -412,99 +405,3 @@ def sweep(dataset, rows: np.ndarray, base: AlignConfig, method: str, channels: S
                     "centre_range_cm": 100 * float(np.median([e["range_m"] for e in pc.values()])) if pc else float("nan"),
                     "usable": float(ok.mean()), "unseen_accuracy": acc, **m})
     return out
-
-
-def sweep_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| AlignConfig | usable | range err [cm] | worst position [cm] | azimuth err [deg] | elevation err [deg] | "
-             "rt_centroid range err [cm] | NC unseen acc | CSI |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        name = f"{r['key']} = {r['value']}" + (" (default)" if r["default"] else "")
-        lines.append(f"| {name} | {100 * r['usable']:.0f}% | {r['range_cm']:.1f} | "
-                     f"{r.get('worst_range_cm', float('nan')):.1f} | {r['azimuth_deg']:.2f} | "
-                     f"{r['elevation_deg']:.2f} | {r.get('centre_range_cm', float('nan')):.1f} | "
-                     f"{100 * r['unseen_accuracy']:.1f}% | {r.get('CSI', float('nan')):.3f} |")
-    return "\n".join(lines) + "\n"
-
-
-def markdown(summary: dict[str, Any], title: str = "") -> str:
-    """The summary as Markdown tables."""
-    lines = [f"### {title}" if title else "", ""]
-    lines.append(f"Samples: {summary['samples']}, usable after alignment: {100 * summary['usable_fraction']:.1f}%, "
-                 f"channels {', '.join(summary['channels'])}, align + spectrograms "
-                 f"{summary['align_ms_per_instance']:.2f} ms per instance (wall clock of this run; "
-                 "benchmarks/bench_features.py measures it properly).\n")
-    corr = summary["correlation_vs_P1"]
-    positions = sorted({p for g in corr["raw"].values() for p in g})
-    ref = summary.get("reference_position", "P1")
-    lines.append(f"Mean correlation with the same gesture at {ref} (raw -> aligned):\n")
-    lines.append("| gesture | " + " | ".join(positions) + " | mean |")
-    lines.append("|---" * (len(positions) + 2) + "|")
-    for g in sorted(corr["raw"]):
-        cells, r_all, a_all = [], [], []
-        for p in positions:
-            r = corr["raw"][g].get(p, math.nan)
-            a = corr["aligned"].get(g, {}).get(p, math.nan)
-            r_all.append(r)
-            a_all.append(a)
-            cells.append(f"{r:.2f} -> {a:.2f}")
-        lines.append(f"| {g} | " + " | ".join(cells) + f" | {np.nanmean(r_all):.2f} -> {np.nanmean(a_all):.2f} |")
-    w = summary["correlation_within_P1"]
-    mean_raw = np.nanmean([v for g in corr["raw"].values() for v in g.values()])
-    mean_al = np.nanmean([v for g in corr["aligned"].values() for v in g.values()])
-    lines.append(f"\nMean correlation across positions / between two samples at {ref}: raw {mean_raw:.2f} / {w['raw']:.2f} "
-                 f"(ratio {mean_raw / w['raw']:.2f}), aligned {mean_al:.2f} / {w['aligned']:.2f} "
-                 f"(ratio {mean_al / w['aligned']:.2f}).")
-    if "aligned_raw_windows" in corr:
-        arw = corr["aligned_raw_windows"]
-        lines.append(f"\nThe same at equal bin widths (every picture in the raw preset's room-scale windows), mean "
-                     f"over gestures of the correlation with {ref}:\n")
-        lines.append("| position | raw | aligned, raw windows | aligned, canonical windows |\n|---|---|---|---|")
-        for p in positions:
-            vals = [np.nanmean([corr[k].get(g, {}).get(p, math.nan) for g in corr["raw"]])
-                    for k in ("raw", "aligned_raw_windows", "aligned")]
-            lines.append(f"| {p} | " + " | ".join(f"{v:.2f}" for v in vals) + " |")
-        m_arw = np.nanmean([v for g in arw.values() for v in g.values()])
-        lines.append(f"| mean | {mean_raw:.2f} | {m_arw:.2f} | {mean_al:.2f} |")
-        lines.append(f"| within {ref} | {w['raw']:.2f} | {w['aligned_raw_windows']:.2f} | {w['aligned']:.2f} |")
-    m, mm = summary["metrics"], summary.get("metrics_manifold")
-    lines.append("\nConsistency metrics on the z-scored spectrograms" + (" and on the 2-D t-SNE manifold" if mm else "")
-                 + ":\n\n| metric | raw | aligned |" + (" manifold raw | manifold aligned |" if mm else "")
-                 + "\n|---|---|---|" + ("---|---|" if mm else ""))
-    for k in ("IGD", "CentroidSpread", "CSI"):
-        lines.append(f"| {k} | {m['raw'][k]:.3f} | {m['aligned'][k]:.3f} |"
-                     + (f" {mm['raw'][k]:.3f} | {mm['aligned'][k]:.3f} |" if mm else ""))
-    ue = summary.get("user_estimators") or {"user": {"hand": summary["position_error"]}}
-    if any(pe for per_truth in ue.values() for pe in per_truth.values()):
-        user_name = summary.get("align_config", {}).get("user_estimator", "user")
-        names = {"user": f"{user_name} (Aligned.user)", "centre": "rt_centroid (Aligned.centre)"}
-        lines.append("\nMedian user-position error |estimate - truth| per position; bias = median signed range "
-                     "error. Truth `hand` = the dataset's distance_m/azimuth_deg/elevation_deg (simulator: "
-                     "the hand centroid; mHomeGes: the folder's nominal distance and 0 deg), `motion` = the "
-                     "simulator's motion_* power centroid of the moving body:\n")
-        lines.append("| position | n | estimator | truth | range [cm] | range bias [cm] | azimuth [deg] | elevation [deg] |\n"
-                     "|---|---|---|---|---|---|---|---|")
-        for p in sorted({p for per_truth in ue.values() for pe in per_truth.values() for p in pe}):
-            for est, per_truth in ue.items():
-                if est == "centre" and user_name == "rt_centroid":
-                    continue
-                for t, pe in per_truth.items():
-                    if p in pe:
-                        e = pe[p]
-                        lines.append(f"| {p} | {e['n']} | {names.get(est, est)} | {t} | {100 * e['range_m']:.1f} | "
-                                     f"{100 * e.get('range_bias_m', math.nan):+.1f} | {e['azimuth_deg']:.2f} | "
-                                     f"{e['elevation_deg']:.2f} |")
-    tr = summary.get("lateral_travel_m", {})
-    if tr:
-        lines.append("\nMedian lateral travel of the swipes [m] (raw -> aligned); the sign must not flip:\n")
-        lines.append("| gesture | " + " | ".join(positions_all := sorted({p for g in tr.values() for p in g})) + " |")
-        lines.append("|---" * (len(positions_all) + 1) + "|")
-        for g in sorted(tr):
-            lines.append(f"| {g} | " + " | ".join(f"{tr[g][p]['raw']:+.2f} -> {tr[g][p]['aligned']:+.2f}"
-                                                  for p in positions_all) + " |")
-    nc = summary["nearest_centroid"]
-    lines.append(f"\nNearest-centroid accuracy, trained at {', '.join(nc['train'])}, unseen-position mean: "
-                 f"raw {100 * nc['raw']['unseen_accuracy']:.1f}%, aligned {100 * nc['aligned']['unseen_accuracy']:.1f}%"
-                 + (f" (aligned in the raw preset's windows: {100 * nc['aligned_raw_windows']['unseen_accuracy']:.1f}%)"
-                    if "aligned_raw_windows" in nc else "") + ".")
-    return "\n".join(lines) + "\n"

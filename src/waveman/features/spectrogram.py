@@ -27,6 +27,7 @@ to) and ``"raw"`` (room-scale windows for pipelines that skip alignment).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Literal, Sequence
@@ -115,8 +116,6 @@ class FeatureConfig:
         return np.linspace(lo, hi, self.bins + 1)
 
     def replace(self, **changes: Any) -> "FeatureConfig":
-        import dataclasses
-
         return dataclasses.replace(self, **changes)
 
     @classmethod

@@ -2,13 +2,18 @@
 
 Layout (``schema_version`` 1)::
 
-    /points          (P, 9) float32   all points of all frames, columns = radar.FIELDS
+    /points          (P, 9) float32   all points of all frames; attrs columns, units (below)
     /frame_offsets   (F+1,) int64     frame f owns points[frame_offsets[f]:frame_offsets[f+1]]
     /frame_index     (F,)   int64     radar frame counter of each frame
     /timestamp       (F,)   float64   seconds
     /sample_offsets  (S+1,) int64     sample s owns frames[sample_offsets[s]:sample_offsets[s+1]]
     /meta/<column>   (S,)             one column per metadata key (numbers or UTF-8 strings)
     attrs: schema_version, radar_config (JSON), attrs (JSON dict of free metadata)
+
+``points`` carries its column names and units as attributes, so that any HDF5 reader can use
+it: ``columns`` = :data:`COLUMNS`, ``units`` = :data:`UNITS` (SI, angles in radians; the
+amplitude is the linear magnitude of the detection, unitless). The layout is documented for
+other tools in the reference page "Dataset files".
 
 Files are written atomically (temporary file in the same folder, fsync, rename), so an
 interrupted writer never leaves a half-written dataset under the final name.
@@ -30,6 +35,9 @@ import numpy as np
 from ..radar.pointcloud import FIELDS, PointCloud, pack, unpack
 
 SCHEMA_VERSION = 1
+#: Names and units of the columns of ``/points`` (stored as its ``columns`` and ``units`` attributes).
+COLUMNS: tuple[str, ...] = FIELDS
+UNITS: tuple[str, ...] = ("m", "m", "m", "m/s", "1", "m", "rad", "rad", "dB")
 
 
 class DatasetError(ValueError):
@@ -81,6 +89,12 @@ def _atomic_h5(path: Path, radar_config: dict | None, attrs: dict | None):
         raise
 
 
+def _label_points(points: h5py.Dataset) -> None:
+    """Column names and units of ``/points`` as attributes any HDF5 reader sees."""
+    points.attrs["columns"] = np.array(COLUMNS, dtype=h5py.string_dtype("utf-8"))
+    points.attrs["units"] = np.array(UNITS, dtype=h5py.string_dtype("utf-8"))
+
+
 def _write_meta(h: h5py.File, columns: dict[str, np.ndarray]) -> None:
     g = h.create_group("meta")
     for k, col in columns.items():
@@ -104,8 +118,9 @@ def write_dataset(path: str | Path, samples: Iterable[Sample], radar_config: dic
     sample_offsets = np.zeros(len(samples) + 1, np.int64)
     np.cumsum([len(s.frames) for s in samples], out=sample_offsets[1:])
     with _atomic_h5(path, radar_config, attrs) as h:
-        h.create_dataset("points", data=points.astype(np.float32), compression="gzip",
-                         compression_opts=1, chunks=(min(max(len(points), 1), 65536), len(FIELDS)))
+        pts = h.create_dataset("points", data=points.astype(np.float32), compression="gzip",
+                               compression_opts=1, chunks=(min(max(len(points), 1), 65536), len(FIELDS)))
+        _label_points(pts)
         h.create_dataset("frame_offsets", data=frame_offsets)
         h.create_dataset("frame_index", data=frame_index)
         h.create_dataset("timestamp", data=timestamp)
@@ -121,6 +136,8 @@ class Dataset:
         self.path = Path(path)
         if not self.path.exists():
             raise DatasetError(f"{self.path}: no such dataset file")
+        if self.path.is_dir():
+            raise DatasetError(f"{self.path}: is a folder, not a dataset file (.h5)")
         try:
             h = h5py.File(self.path, "r")
         except OSError as exc:
@@ -243,6 +260,7 @@ def merge_datasets(path: str | Path, sources: Sequence[str | Path], radar_config
         P, F, S = totals["points"], totals["frames"], totals["samples"]
         pts = h.create_dataset("points", shape=(P, len(FIELDS)), dtype=np.float32, compression="gzip",
                                compression_opts=1, chunks=(min(max(P, 1), 65536), len(FIELDS)))
+        _label_points(pts)
         fo = h.create_dataset("frame_offsets", shape=(F + 1,), dtype=np.int64)
         fidx = h.create_dataset("frame_index", shape=(F,), dtype=np.int64)
         ts = h.create_dataset("timestamp", shape=(F,), dtype=np.float64)

@@ -15,7 +15,7 @@ impossible is dropped whole and otherwise only the impossible rows go.
 **The last segment of every file is not a repetition** (``drop_trailing``). It is the volunteer
 walking up to the radar to stop the recording: about twice as long as the file's other segments,
 with several times their points, nearer the radar than the folder's distance and moving in range
-(the figures and the script that measures them: docs/mhomeges.md, "The last segment of a file").
+(docs/real-data.md).
 So :func:`recording_samples` drops it. A file truncated by hand (the test fixtures) loses a real
 repetition instead.
 """
@@ -32,8 +32,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from ..progress import bar
+from ..radar.config import RadarConfig
 from ..radar.pointcloud import PointCloud
-from .dataset import Sample
+from .dataset import Sample, write_dataset
 
 #: The ten arm gestures of mHomeGes, in label order.
 GESTURES: tuple[str, ...] = ("up", "down", "push", "pull", "circle", "z", "clap", "knock", "yawn", "lift")
@@ -262,23 +264,18 @@ def load_samples(root: str | Path, distances: Iterable[float] | None = None, use
             and _matches(r.gesture, want_g)]
     if not recs:
         raise MHomeGesError(f"{root}: no recordings for distances={want_d} users={want_u} gestures={want_g}")
-    from tqdm import tqdm
-
     out: list[Sample] = []
-    for rec in tqdm(recs, desc="mHomeGes", unit="file", disable=not progress):
+    for rec in bar(recs, progress, desc="mHomeGes", unit="file"):
         out.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames, drop_trailing=drop_trailing))
     if not out:
         raise MHomeGesError(f"{root}: the {len(recs)} selected recordings hold no gesture instance of >= {min_frames} "
                             "frames" + (" besides their last segment, which is left out as the volunteer stopping the "
-                                        "recording (drop_trailing=False, --keep-trailing, keeps it)" if drop_trailing else ""))
+                                        "recording (drop_trailing=False keeps it)" if drop_trailing else ""))
     return out
 
 
 def convert(root: str | Path, out_path: str | Path, **selection) -> Path:
     """Write the selected recordings as a WaveMan HDF5 dataset (readable by ``open_dataset``)."""
-    from ..radar.config import RadarConfig
-    from .dataset import write_dataset
-
     samples = load_samples(root, **selection)
     return write_dataset(out_path, samples, radar_config=RadarConfig.preset("iwr1443").to_dict(),
                          attrs={"source": "mHomeGes", "root": str(root), "gestures": list(GESTURES)})

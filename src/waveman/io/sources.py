@@ -7,6 +7,7 @@
     mhomeges:FILE.csv[.gz] a public mHomeGes recording (IWR1443, 10 frames/s)
     ti:CMD_PORT[,DATA_PORT] a TI mmWave board running the SDK demo (needs ``ti_cfg``)
     tlv:CAPTURE.bin        raw bytes recorded from a TI data port
+    mcap:RECORDING.mcap    a ``serve --record`` recording (ROS 2 MCAP; waveman.io.mcap)
 
 Each yields :class:`PointCloud` frames with ``timestamp`` set: seconds since the first frame
 for simulated and recorded sources, Unix time of arrival for a live board. Recorded and
@@ -24,9 +25,17 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from ..configio import ConfigError
+from ..radar.config import RadarConfig
 from ..radar.pointcloud import PointCloud
+from ..scene.script import load_script, stream
+from . import mhomeges
+from .dataset import open_dataset
+from .mcap import read_mcap
+from .ti import MAGIC, ParseStats, TIError, parse_stream, read_cfg
+from .ti_board import TIBoard
 
-SCHEMES = ("sim", "replay", "mhomeges", "ti", "tlv")
+SCHEMES = ("sim", "replay", "mhomeges", "ti", "tlv", "mcap")
 #: Quiet time inserted between replayed samples, so a segmenter sees each one end.
 REPLAY_GAP_S = 1.5
 #: The paper's radar frame period, for a TLV capture without its .cfg.
@@ -43,8 +52,10 @@ class FrameSource:
 
     def __init__(self, spec: str, frames: Callable[[], Iterator[tuple[PointCloud, Truth | None]]],
                  frame_period_s: float, *, realtime: bool, live: bool = False,
-                 on_close: Callable[[], None] | None = None, radar_config=None):
+                 on_close: Callable[[], None] | None = None, radar_config=None, link=None):
         self.spec = spec
+        #: a live board's :class:`~waveman.io.ti_board.LinkState` (up/down, lost frames), else None
+        self.link = link
         #: the RadarConfig of the frames where the source knows it (sim, replay, mhomeges), else None
         self.radar_config = radar_config
         self.frame_period_s = float(frame_period_s)
@@ -105,8 +116,6 @@ def _existing(path: str, scheme: str) -> Path:
 # --- sim: ----------------------------------------------------------------------------------
 
 def _sim(spec: str, path: str, realtime: bool, seed: int | None, fidelity: str) -> FrameSource:
-    from ..scene.script import load_script, stream
-
     script = load_script(_existing(path, "sim"))
     period = float(script.frame_period_s)
 
@@ -121,8 +130,6 @@ def _sim(spec: str, path: str, realtime: bool, seed: int | None, fidelity: str) 
 # --- replay: -------------------------------------------------------------------------------
 
 def _replay(spec: str, path: str, realtime: bool, gap_s: float = REPLAY_GAP_S) -> FrameSource:
-    from .dataset import open_dataset
-
     ds = open_dataset(_existing(path, "replay"))
     period = float(ds.radar_config.get("frame_period_s", DEFAULT_FRAME_PERIOD_S))
     gap = max(1, int(round(gap_s / period)))
@@ -148,9 +155,6 @@ def _replay(spec: str, path: str, realtime: bool, gap_s: float = REPLAY_GAP_S) -
 
     radar = None
     if ds.radar_config:
-        from ..configio import ConfigError
-        from ..radar.config import RadarConfig
-
         try:
             radar = RadarConfig.from_dict(ds.radar_config)
         except (ConfigError, ValueError, TypeError):  # a partial config (e.g. only the frame period)
@@ -161,8 +165,6 @@ def _replay(spec: str, path: str, realtime: bool, gap_s: float = REPLAY_GAP_S) -
 # --- mhomeges: -----------------------------------------------------------------------------
 
 def _mhomeges(spec: str, path: str, realtime: bool) -> FrameSource:
-    from . import mhomeges
-
     p = _existing(path, "mhomeges")
     recorded = mhomeges.read_recording(p)
     period = mhomeges.FRAME_PERIOD_S
@@ -191,8 +193,6 @@ def _mhomeges(spec: str, path: str, realtime: bool) -> FrameSource:
             k += 1
             prev = f.frame_index
 
-    from ..radar.config import RadarConfig
-
     return FrameSource(spec, frames, period, realtime=realtime, radar_config=RadarConfig.preset("iwr1443"))
 
 
@@ -203,17 +203,20 @@ def _mh_truth(active: dict[int, int], fi: int, gesture: str | None) -> Truth:
 
 # --- tlv: and ti: --------------------------------------------------------------------------
 
+#: File signatures of things that are not a TLV capture, for a clearer error.
+_NOT_CAPTURES = {b"\x89HDF\r\n\x1a\n": "an HDF5 file (a WaveMan dataset is replayed with replay:)",
+                 b"PK\x03\x04": "a zip archive (a .wvm model bundle?)", b"\x1f\x8b": "a gzip file"}
+#: Bytes searched for the first magic word of a capture before it is called "not a capture".
+MAGIC_SEARCH_BYTES = 1 << 20
+
+
 def _ti_config(ti_cfg):
     if ti_cfg is None:
-        return None, None
-    from .ti import read_cfg
-
+        return [], None
     return read_cfg(ti_cfg)
 
 
-def _tlv_frames(chunks, chirp, spec: str, live: bool) -> Iterator[tuple[PointCloud, None]]:
-    from .ti import ParseStats, parse_stream
-
+def _tlv_frames(chunks, chirp, spec: str, live: bool, link=None) -> Iterator[tuple[PointCloud, None]]:
     period = chirp.frame_period_s if chirp else DEFAULT_FRAME_PERIOD_S
     stats = ParseStats()
     first = None
@@ -223,13 +226,36 @@ def _tlv_frames(chunks, chirp, spec: str, live: bool) -> Iterator[tuple[PointClo
                              "pass the radar's .cfg (--cfg) to convert them to m/s")
         if first is None:
             first = tf.frame_number
+        if link is not None:
+            link.frame(tf.frame_number)
         # a live board is stamped on arrival; a capture by its frame counter (lost packets keep time)
         t = time.time() if live else (tf.frame_number - first) * period
         yield tf.to_pointcloud(t), None
+    if not live and first is None:
+        raise ValueError(f"source {spec}: no valid frame in the capture ({stats.dropped_packets} packets dropped, "
+                         f"reasons {stats.reasons or 'none'})")
+
+
+def _check_capture(p: Path, spec: str) -> None:
+    """A TLV capture starts (soon) with the demo's magic word; anything else is refused now."""
+    if p.is_dir():
+        raise ValueError(f"source {spec}: is a folder, not a capture file")
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(MAGIC_SEARCH_BYTES)
+    except OSError as exc:
+        raise ValueError(f"source {spec}: cannot read the capture ({exc.strerror or exc})") from None
+    for signature, what in _NOT_CAPTURES.items():
+        if head.startswith(signature):
+            raise ValueError(f"source {spec}: not a TLV capture of a TI data port but {what}")
+    if MAGIC not in head:
+        raise ValueError(f"source {spec}: no TI magic word (02 01 04 03 06 05 08 07) in its first "
+                         f"{min(len(head), MAGIC_SEARCH_BYTES)} bytes: not a capture of a TI data port")
 
 
 def _tlv(spec: str, path: str, realtime: bool, ti_cfg) -> FrameSource:
     p = _existing(path, "tlv")
+    _check_capture(p, spec)
     _, chirp = _ti_config(ti_cfg)
 
     def chunks():
@@ -248,45 +274,34 @@ def default_data_port(cmd_port: str) -> str:
     return f"{m.group(1)}{int(m.group(2)) + 1}"
 
 
-def _ti(spec: str, ports: str, ti_cfg, cmd_baud: int = 115200, data_baud: int = 921600) -> FrameSource:
-    if ti_cfg is None:
-        raise ValueError(f"source {spec}: a TI board needs its configuration (--cfg radar.cfg)")
-    import serial
-
-    from .ti import send_config
-
-    lines, chirp = _ti_config(ti_cfg)
+def _ti(spec: str, ports: str, ti_cfg, configure: bool = True) -> FrameSource:
+    """A live board; ``configure`` False uses it as it is (already configured and streaming)."""
+    if ti_cfg is None and configure:
+        raise ValueError(f"source {spec}: a TI board needs its configuration (--cfg radar.cfg), "
+                         "or --no-config for a board that is already configured")
+    lines, chirp = _ti_config(ti_cfg)  # checked before any port is opened
     cmd_port, _, data_port = ports.partition(",")
+    if not cmd_port:
+        raise ValueError(f"source {spec}: expected ti:CMD_PORT[,DATA_PORT]")
     data_port = data_port or default_data_port(cmd_port)
+    period = chirp.frame_period_s if chirp else DEFAULT_FRAME_PERIOD_S
+    board = TIBoard(cmd_port, data_port, lines, configure=configure, source=str(ti_cfg), frame_period_s=period)
     try:
-        cmd = serial.Serial(cmd_port, cmd_baud, timeout=0.5)
-        data = serial.Serial(data_port, data_baud, timeout=0.1)
-    except serial.SerialException as exc:
-        raise ValueError(f"source {spec}: cannot open the serial ports ({exc})") from None
-    data.reset_input_buffer()
-    send_config(cmd, lines)
-    state = {"open": True}
-
-    def chunks():
-        while state["open"]:
-            yield data.read(max(1, data.in_waiting))
-
-    def close():
-        state["open"] = False
-        try:
-            cmd.write(b"sensorStop\n")
-        except serial.SerialException:
-            pass
-        cmd.close()
-        data.close()
-
-    return FrameSource(spec, lambda: _tlv_frames(chunks(), chirp, spec, live=True), chirp.frame_period_s,
-                       realtime=True, live=True, on_close=close)
+        board.open()
+    except TIError:  # the board's answer to a line: the message names the .cfg and the line
+        raise
+    except ValueError as exc:
+        raise ValueError(f"source {spec}: {exc}") from None
+    return FrameSource(spec, lambda: _tlv_frames(board.chunks(), chirp, spec, live=True, link=board.link), period,
+                       realtime=True, live=True, on_close=board.close, link=board.link)
 
 
 def open_source(spec: str, *, realtime: bool = True, ti_cfg: str | Path | None = None,
-                seed: int | None = None, fidelity: str = "fast") -> FrameSource:
-    """The frame source named by ``spec`` (``SCHEME:PATH``, schemes in :data:`SCHEMES`)."""
+                seed: int | None = None, fidelity: str = "fast", configure: bool = True) -> FrameSource:
+    """The frame source named by ``spec`` (``SCHEME:PATH``, schemes in :data:`SCHEMES`).
+
+    ``configure`` False (``--no-config``) uses a ``ti:`` board as it is: nothing is sent to it.
+    """
     scheme, sep, rest = spec.partition(":")
     if not sep or scheme not in SCHEMES:
         raise ValueError(f"source {spec!r}: expected SCHEME:PATH with SCHEME one of {', '.join(SCHEMES)}")
@@ -298,4 +313,12 @@ def open_source(spec: str, *, realtime: bool = True, ti_cfg: str | Path | None =
         return _mhomeges(spec, rest, realtime)
     if scheme == "tlv":
         return _tlv(spec, rest, realtime, ti_cfg)
-    return _ti(spec, rest, ti_cfg)
+    if scheme == "mcap":
+        return open_mcap(spec, _existing(rest, "mcap"), realtime)
+    return _ti(spec, rest, ti_cfg, configure)
+
+
+def open_mcap(spec: str, path: Path, realtime: bool, *, log=None) -> FrameSource:
+    """The FrameSource of a ``serve --record`` MCAP recording (:func:`waveman.io.mcap.read_mcap`)."""
+    frames, period = read_mcap(spec, path, log=log)
+    return FrameSource(spec, frames, period, realtime=realtime)

@@ -30,7 +30,10 @@ from typing import Iterable, Iterator, Sequence
 import numpy as np
 
 from ..radar.config import SPEED_OF_LIGHT
+from .ti_cfg import check_cfg
 
+#: The demo CLI's prompt, printed (without a newline) before each command it reads.
+PROMPT = "mmwDemo:/>"
 MAGIC = bytes((0x02, 0x01, 0x04, 0x03, 0x06, 0x05, 0x08, 0x07))
 #: magic, version, totalPacketLen, platform, frameNumber, timeCpuCycles, numDetectedObj, numTLVs.
 _HEADER = struct.Struct("<8s7I")
@@ -55,8 +58,19 @@ _SDK2_POINT = np.dtype([("range_idx", "<u2"), ("doppler_idx", "<u2"), ("peak", "
 _SIDE_INFO = np.dtype([("snr", "<i2"), ("noise", "<i2")])
 
 
-class TIError(RuntimeError):
-    """The radar board refused a configuration command or did not answer."""
+class TIError(ValueError):
+    """The radar board refused a configuration command or did not answer (a ValueError, so the
+    CLI prints it as one line)."""
+
+
+class TIConfigRejected(TIError):
+    """The board answered an error to one .cfg line: ``line``, its ``line_number`` in the file
+    and the board's ``reply`` are kept."""
+
+    def __init__(self, source: str, line_number: int | None, line: str, reply: str):
+        where = f"{source} line {line_number}" if line_number is not None else source
+        super().__init__(f"{where}: the board answered {reply!r} to {line!r}")
+        self.source, self.line_number, self.line, self.reply = source, line_number, line, reply
 
 
 @dataclass(frozen=True)
@@ -378,35 +392,54 @@ def parse_cfg(text: str, source: str = "cfg") -> TIChirpConfig:
                          chirps_per_loop=chirps, num_loops=loops)
 
 
-def read_cfg(path: str | Path) -> tuple[list[str], TIChirpConfig]:
-    """Command lines and derived configuration of a .cfg file."""
+def read_cfg(path: str | Path, board: str | None = None) -> tuple[list[tuple[int, str]], TIChirpConfig]:
+    """Numbered command lines and derived configuration of a .cfg file, checked before anything is
+    sent (:func:`waveman.io.ti_cfg.check_cfg`: commands, argument counts, the SDK's ranges)."""
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{p}: is a folder, not a .cfg file")
     try:
         text = p.read_text(encoding="utf-8", errors="replace")
     except FileNotFoundError:
         raise FileNotFoundError(f"{p}: no such .cfg file") from None
-    return config_lines(text), parse_cfg(text, str(p))
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read the .cfg file ({exc.strerror or exc})") from None
+    lines = check_cfg(text, str(p), board)
+    return lines, parse_cfg(text, str(p))
 
 
-def send_config(port, lines: Iterable[str], *, timeout_s: float = 2.0, clock=time.monotonic) -> list[str]:
+def send_config(port, lines: Iterable[str | tuple[int, str]], *, timeout_s: float = 2.0, clock=time.monotonic,
+                source: str = "cfg") -> list[str]:
     """Send .cfg command lines over the command UART and wait for each ``Done``.
 
-    ``port`` is an open pyserial ``Serial`` (or anything with ``write`` and ``readline``).
-    Raises :class:`TIError` naming the command on ``Error`` or when the board stays silent.
+    Parameters
+    ----------
+    port : an open pyserial ``Serial`` (or anything with ``write`` and ``readline``).
+    lines : command lines, or ``(line number, line)`` pairs (:func:`read_cfg`) so that an error
+        names the line of the file.
+    timeout_s : how long the board may take to answer one line.
+    source : the file's name in messages.
+
+    Raises :class:`TIConfigRejected` (the line, its number, the board's answer) when the board
+    answers an error, :class:`TIError` when it stays silent. The demo's prompt
+    (``mmwDemo:/>``) before an echo or an answer is ignored.
     """
     replies = []
-    for line in lines:
+    for item in lines:
+        number, line = item if isinstance(item, tuple) else (None, item)
         port.write((line + "\n").encode("ascii", errors="replace"))
         deadline = clock() + timeout_s
         while True:
-            reply = port.readline().decode("ascii", errors="replace").strip()
+            reply = port.readline().decode("ascii", errors="replace").replace(PROMPT, "").strip()
             if reply:
                 replies.append(reply)
             low = reply.lower()
             if low.startswith("done"):  # "Ignored: ..." lines are followed by Done too
                 break
-            if "error" in low or "not recognized" in low:
-                raise TIError(f"radar rejected {line!r}: {reply}")
+            if low.startswith("error") or "not recognized" in low or " error" in low:
+                raise TIConfigRejected(source, number, line, reply)
             if clock() > deadline:
-                raise TIError(f"radar did not answer {line!r} within {timeout_s:g} s")
+                where = f"{source} line {number}" if number is not None else source
+                raise TIError(f"{where}: the board did not answer {line!r} within {timeout_s:g} s "
+                              "(is this the command port, and is the demo running?)")
     return replies

@@ -3,7 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import math
+import time
 from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from . import dsp
+from .config import PRESETS, RadarConfig
+from .signal import expected_snr_db, synthesize_frame
 
 #: Demo targets: (range m, radial velocity m/s, azimuth deg, elevation deg, rcs m^2) — a torso-sized
 #: reflector walking away, two hands moving in opposite directions, a weak far target.
@@ -21,20 +30,20 @@ def register(subparsers) -> None:
                                           "DSP chain, print true versus detected targets and write a range-Doppler "
                                           "map and the point cloud as PNG.")
     p.add_argument("--out", default="radar_demo_out", help="output folder for the PNGs (default: %(default)s)")
-    p.add_argument("--preset", default="mercury60", help="radar preset: mercury60, iwr1443, iwr6843")
+    p.add_argument("--preset", default="mercury60", choices=tuple(PRESETS),
+                   help="radar preset (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--cfar", default="ca", choices=("ca", "os"), help="CFAR variant")
     p.add_argument("--tdm", action="store_true", help="model (and compensate) the TDM-MIMO motion phase")
     p.set_defaults(func=run_demo)
     q = subparsers.add_parser("radar-info", help="print a radar preset's derived figures as a Markdown table")
-    q.add_argument("--preset", default="mercury60", help="radar preset: mercury60, iwr1443, iwr6843")
+    q.add_argument("--preset", default="mercury60", choices=tuple(PRESETS),
+                   help="radar preset (default %(default)s)")
     q.set_defaults(func=run_info)
 
 
 def figures_table(config) -> str:
     """Markdown table of the derived waveform figures (and the paper's, for the default radar)."""
-    from .signal import expected_snr_db
-
     paper = {"range_resolution": 0.05, "max_range": 6.4, "max_velocity": 6.4, "velocity_resolution": 0.05}
     rows = [
         ("wavelength", "mm", config.wavelength * 1e3),
@@ -45,7 +54,7 @@ def figures_table(config) -> str:
         ("chirp_interval", "us", config.chirp_interval * 1e6),
         ("num_virtual", "", config.num_virtual),
         ("num_range_bins", "", config.num_range_bins),
-        ("noise_power_w", "dBm", 10 * __import__("math").log10(config.noise_power_w * 1e3)),
+        ("noise_power_w", "dBm", 10 * math.log10(config.noise_power_w * 1e3)),
     ]
     lines = ["| figure | unit | value | paper |", "|---|---|---|---|"]
     for name, unit, value in rows:
@@ -56,27 +65,15 @@ def figures_table(config) -> str:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    from .config import RadarConfig
-
     print(figures_table(RadarConfig.preset(args.preset)))
     return 0
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    import time
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from . import dsp
-    from .config import RadarConfig
-    from .signal import expected_snr_db, synthesize_frame
-
     config = RadarConfig.preset(args.preset).replace(tdm_motion_phase=args.tdm)
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file; give a folder for the PNGs")
     out.mkdir(parents=True, exist_ok=True)
     truth = np.array(DEMO_TARGETS, dtype=np.float64)
     r, v, az, el = truth[:, 0], truth[:, 1], np.radians(truth[:, 2]), np.radians(truth[:, 3])
@@ -106,7 +103,8 @@ def run_demo(args: argparse.Namespace) -> int:
             print(head + "not detected")
 
     power = dsp.range_doppler_map(dsp.range_doppler(cube, config))
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     dv, dr = config.velocity_resolution, config.range_resolution
     extent = (config.velocity_bins_mps[0] - dv / 2, config.velocity_bins_mps[-1] + dv / 2, -dr / 2,
               config.range_bins_m[-1] + dr / 2)
@@ -120,9 +118,9 @@ def run_demo(args: argparse.Namespace) -> int:
     ax.legend(loc="upper right")
     fig.tight_layout()
     fig.savefig(out / "range_doppler.png", dpi=110)
-    plt.close(fig)
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    fig = Figure(figsize=(10, 4.5))
+    axes = fig.subplots(1, 2)
     true_xyz = r[:, None] * u
     for ax, (a, b, la, lb) in zip(axes, [(0, 1, "x [m]", "y [m] (boresight)"), (0, 2, "x [m]", "z [m]")]):
         sc = ax.scatter(pc.xyz[:, a], pc.xyz[:, b], c=pc.velocity, cmap="coolwarm", vmin=-config.max_velocity,
@@ -136,6 +134,5 @@ def run_demo(args: argparse.Namespace) -> int:
     fig.colorbar(sc, ax=axes, label="radial velocity [m/s]")
     fig.suptitle("5D point cloud (size ~ SNR)")
     fig.savefig(out / "point_cloud.png", dpi=110)
-    plt.close(fig)
     print(f"wrote {out / 'range_doppler.png'} and {out / 'point_cloud.png'}")
     return 0

@@ -29,7 +29,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.fft
-from scipy import ndimage
+from scipy import integrate, ndimage, optimize, stats
 
 from ..configio import ConfigError, from_dict
 from .config import RadarConfig
@@ -185,8 +185,6 @@ def cfar_threshold_factor(method: str, pfa: float, num_training: int, looks: int
     training cells, ``k = round(os_rank * N)``; Pfa(alpha) = E_u[sf(alpha * ppf(u))] with u ~ Beta(k,
     N-k+1), solved numerically.
     """
-    from scipy import integrate, optimize, stats
-
     L, N = looks, num_training
     if method == "ca":
         return float(stats.f.isf(pfa, 2 * L, 2 * N * L)), 1.0
@@ -216,8 +214,6 @@ def detection_probability(config: RadarConfig, snr_db, scalloping_loss_db=0.0, *
     exact, fine for hundreds of training cells). ``scalloping_loss_db`` lowers the cell's SNR for a
     target between bins (up to ~1.4 dB per axis for the Hann window). For the ``fast`` fidelity.
     """
-    from scipy import stats
-
     opts = from_dict(CfarConfig, cfar_options, "cfar")
     L = config.num_virtual
     alpha, _ = cfar_threshold_factor(opts.method, opts.pfa, opts.num_training, L, opts.os_rank)

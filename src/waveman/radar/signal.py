@@ -36,6 +36,7 @@ import math
 import numpy as np
 
 from .config import SPEED_OF_LIGHT, RadarConfig
+from .dsp import processing_gain
 
 __all__ = ["synthesize_frame", "received_power_w", "element_pattern", "expected_snr_db", "scatterer_geometry"]
 
@@ -80,8 +81,6 @@ def expected_snr_db(config: RadarConfig, range_m, rcs_m2, azimuth_rad=0.0, eleva
     what :func:`waveman.radar.dsp.detect` reports as ``snr`` (which corrects the scalloping loss of a
     target between bins). Not meaningful for near-static targets, which clutter removal cancels.
     """
-    from .dsp import processing_gain  # dsp does not import this module
-
     p = received_power_w(config, range_m, rcs_m2, azimuth_rad, elevation_rad)
     snr = p * processing_gain(config) / config.noise_power_w
     with np.errstate(divide="ignore"):

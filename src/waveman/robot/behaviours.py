@@ -1,4 +1,4 @@
-"""Gesture -> robot behaviour map (paper Section IV-A), defaults and the TOML file that overrides them.
+"""Gesture -> robot behaviour map (paper Section IV-A), defaults and the file that overrides them.
 
 A behaviours file has one table per gesture it changes; gestures it does not name keep the
 default; ``kind = "ignore"`` disables one::
@@ -13,6 +13,10 @@ default; ``kind = "ignore"`` disables one::
     kind = "approach"
     stop_distance_m = 1.0
     speed_mps = 0.3
+
+The same tables can be written as JSON (``{"wave": {"action": "greet", ...}}`` in a ``.json``
+file), which any Python reads; TOML needs Python 3.11 or the ``tomli`` package (see
+:mod:`waveman.robot.config`).
 """
 
 from __future__ import annotations
@@ -22,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from ..configio import ConfigError, from_dict, read_toml
-from ..labels import GESTURES
+from .config import ConfigError, from_dict, read_table_file
+from .protocol import GESTURES
 
 Kind = Literal["arm", "approach", "stop", "turn", "ignore"]
 
@@ -61,11 +65,12 @@ DEFAULT_BEHAVIOURS: dict[str, Behaviour] = {
 
 
 def load_behaviours(path: str | Path | None = None) -> dict[str, Behaviour]:
-    """The default map, with the tables of ``path`` (TOML) replacing the gestures they name."""
+    """The default map, with the tables of ``path`` (TOML, or JSON for a ``.json`` name) replacing
+    the gestures they name."""
     out = dict(DEFAULT_BEHAVIOURS)
     if path is None:
         return out
-    data = read_toml(path)
+    data = read_table_file(path)
     for gesture, table in data.items():
         if gesture not in GESTURES:
             raise ConfigError(f"{path}: unknown gesture {gesture!r}; allowed: {', '.join(GESTURES)}")

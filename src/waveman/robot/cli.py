@@ -7,12 +7,21 @@ import signal
 import sys
 import threading
 
+from .backends import create_backend
+from .behaviours import load_behaviours
+from .bridge import Bridge, bind
+from .config import ConfigError
+from .g1_fake import register as register_fake
+from .protocol import Verifier, load_key, parse_address
+from .state_http import StateServer
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("robot", help="robot-side bridge: verify signed UDP gestures and act",
                               description="Listen for WaveMan gesture datagrams, verify them and drive a robot backend.")
     add_arguments(p)
     p.set_defaults(func=run)
+    register_fake(subparsers)  # robot-sim: a fake G1 on DDS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="UDP address to listen on (default 127.0.0.1:9870: loopback only)")
     p.add_argument("--key-file", help="file holding the shared key (else $WAVEMAN_KEY)")
     p.add_argument("--insecure", action="store_true", help="accept unsigned datagrams when no key is given")
-    p.add_argument("--backend", choices=("log", "sim", "unitree"), default="log")
+    p.add_argument("--backend", choices=("log", "sim", "unitree", "g1-dds"), default="log")
     p.add_argument("--behaviours", metavar="MAP.toml", help="gesture -> behaviour overrides (TOML)")
     p.add_argument("--print-state", action="store_true", help="sim backend: print the robot state after each action")
     p.add_argument("--state-http", metavar="HOST:PORT", default=None,
@@ -28,26 +37,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "loopback only unless --state-http-allow-remote), e.g. for waveman dashboard --robot")
     p.add_argument("--state-http-allow-remote", action="store_true",
                    help="let --state-http bind a non-loopback address (the state is then readable from the network)")
-    p.add_argument("--network-interface", help="unitree backend: the DDS network interface (e.g. eth0)")
+    p.add_argument("--network-interface", help="unitree, g1-dds backends: the DDS network interface (e.g. eth0)")
+    p.add_argument("--domain", type=int, default=0, help="g1-dds backend: DDS domain id 0..232 (default 0, as the SDK)")
+    p.add_argument("--g1-timeout-s", type=float, default=1.0,
+                   help="g1-dds backend: seconds a request waits for the G1's answer (default 1, as the SDK)")
     p.add_argument("--max-actions-per-s", type=float, default=2.0, help="rate limit of executed actions (default 2)")
     p.add_argument("--duration-s", type=float, help="exit after this many seconds (default: run until interrupted)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from .backends import create_backend
-    from .behaviours import load_behaviours
-    from .bridge import Bridge, bind
-    from .protocol import Verifier, load_key, parse_address
-
+    behaviours = load_behaviours(args.behaviours)  # a file's errors first: the key is the last thing to fix
     key = load_key(args.key_file)
     verifier = Verifier(key, insecure=args.insecure)
-    behaviours = load_behaviours(args.behaviours)
     if args.max_actions_per_s <= 0:
         raise ValueError(f"--max-actions-per-s: must be positive, got {args.max_actions_per_s}")
     listen = parse_address(args.listen)
     state_http = _state_http_address(args)
     try:
-        backend = create_backend(args.backend, print_state=args.print_state, network_interface=args.network_interface)
+        backend = create_backend(args.backend, print_state=args.print_state, network_interface=args.network_interface,
+                                 domain_id=args.domain, timeout_s=args.g1_timeout_s)
     except RuntimeError as exc:  # BackendUnavailable: the SDK is not installed here
         print(f"waveman robot: error: {exc}", file=sys.stderr)
         return 2
@@ -56,8 +64,6 @@ def run(args: argparse.Namespace) -> int:
     sock = bind(listen)
     state_server = None
     if state_http is not None:
-        from .state_http import StateServer
-
         try:
             state_server = StateServer(backend.state, state_http, allow_remote=args.state_http_allow_remote).start()
         except ValueError:
@@ -92,18 +98,15 @@ def _state_http_address(args: argparse.Namespace) -> tuple[str, int] | None:
         if args.state_http_allow_remote:
             raise ValueError("--state-http-allow-remote: needs --state-http HOST:PORT")
         return None
-    from .protocol import parse_address
-
-    if args.backend != "sim":
-        raise ValueError(f"--state-http: needs --backend sim (the {args.backend} backend keeps no state to serve)")
+    if args.backend not in ("sim", "g1-dds"):
+        raise ValueError(f"--state-http: needs --backend sim or g1-dds (the {args.backend} backend keeps no state to serve)")
     return parse_address(args.state_http)  # StateServer refuses a non-loopback host without the flag
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m waveman.robot`` (imports only the robot package)."""
-    from ..configio import ConfigError
-
-    p = argparse.ArgumentParser(prog="python -m waveman.robot", description="WaveMan robot-side bridge.")
+def main(argv: list[str] | None = None, prog: str = "python -m waveman.robot") -> int:
+    """Entry point of ``python -m waveman.robot`` and of the ``waveman-robot.pyz`` zipapp (imports
+    only the robot package; Python 3.8 or later)."""
+    p = argparse.ArgumentParser(prog=prog, description="WaveMan robot-side bridge.")
     add_arguments(p)
     args = p.parse_args(argv)
     try:

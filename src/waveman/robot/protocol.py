@@ -23,9 +23,11 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Tuple
 
-from ..labels import GESTURES
+#: Gesture names the protocol carries: the five gestures of ``waveman.labels`` (a test keeps them
+#: equal), repeated here so that the bridge needs nothing outside this package.
+GESTURES: Tuple[str, ...] = ("wave", "beckon", "push", "swipe_left", "swipe_right")
 
 VERSION = 1
 MAX_DATAGRAM_BYTES = 4096

@@ -17,7 +17,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..configio import read_toml
+from ..io.sources import open_source
 from ..labels import GESTURES
+from ..pipeline import load_pipeline
+from ..robot.backends.log import LogBackend
+from ..robot.bridge import Bridge, bind
+from ..robot.protocol import Sender, Verifier
+from ..scene.script import load_script
+from .segment import SegmentConfig
+from .serve import DecisionConfig, Recogniser, run
 
 #: Gestures at five of the paper's positions, with non-gesture motion between them.
 DEMO_SCRIPT = """\
@@ -139,18 +148,13 @@ def score(decisions, actions: list[dict[str, Any]]) -> dict[str, Any]:
 
 def run_demo(out: Path, *, model: str | None = None, realtime: bool = False, script: str | None = None,
              seed: int | None = None) -> dict[str, Any]:
-    from ..io.sources import open_source
-    from ..robot.backends.log import LogBackend
-    from ..robot.bridge import Bridge, bind
-    from ..robot.protocol import Sender, Verifier
-    from .cli import load_pipeline
-    from .segment import SegmentConfig
-    from .serve import DecisionConfig, Recogniser, run
-
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out {out}: is a file; give a folder for the demo's files")
     out.mkdir(parents=True, exist_ok=True)
     script_path = Path(script) if script else out / "demo_room.toml"
     if not script:
         script_path.write_text(DEMO_SCRIPT)
+    load_script(script_path)  # a missing or bad script is reported before the model loads
     key = secrets.token_hex(16).encode()
     pipeline = load_pipeline(model)
 
@@ -208,8 +212,6 @@ def run_demo(out: Path, *, model: str | None = None, realtime: bool = False, scr
 
 
 def _script_events(path: Path) -> list[dict[str, Any]]:
-    from ..configio import read_toml
-
     events = read_toml(path).get("events", [])
     return [e for e in events if isinstance(e, dict)]
 

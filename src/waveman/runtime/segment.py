@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..configio import ConfigError, from_dict
+from ..configio import ConfigError, from_dict, read_toml
 from ..radar.pointcloud import PointCloud
 
 
@@ -254,3 +255,12 @@ def covering(segments: list[Segment], start_s: float, end_s: float) -> list[Segm
     """The segments that overlap more than half of the event ``[start_s, end_s]``."""
     need = 0.5 * max(end_s - start_s, 1e-9)
     return [s for s in segments if min(s.end_s, end_s) - max(s.start_s, start_s) > need]
+
+
+def load_segment_config(text: str) -> SegmentConfig:
+    """``--segment``: a preset name (:data:`SEGMENT_PRESETS`) or a TOML file of SegmentConfig fields."""
+    if text in SEGMENT_PRESETS:
+        return SegmentConfig.preset(text)
+    if not Path(text).is_file():
+        raise ValueError(f"--segment {text!r}: neither a preset ({', '.join(SEGMENT_PRESETS)}) nor a TOML file")
+    return SegmentConfig.from_dict(read_toml(text))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import sys
 import threading
 import time
@@ -183,8 +184,10 @@ def _segment_truth(segment: Segment, truths: dict[float, dict | None]) -> dict[s
 
 
 def run(frames: Iterable[tuple[PointCloud, dict | None]], recogniser: Recogniser, sender=None, *,
-        on_decision: Callable[[Decision], None] | None = None, heartbeat_s: float | None = 1.0) -> ServeResult:
-    """Drive ``recogniser`` over (frame, truth) pairs; send each accepted gesture with ``sender``."""
+        on_decision: Callable[[Decision], None] | None = None, heartbeat_s: float | None = 1.0,
+        on_frame: Callable[[PointCloud, dict | None], None] | None = None) -> ServeResult:
+    """Drive ``recogniser`` over (frame, truth) pairs; send each accepted gesture with ``sender``.
+    ``on_frame(frame, truth)`` sees each frame before it is segmented (e.g. ``--ros2``, ``--record``)."""
     result = ServeResult()
     lock = threading.Lock()
     beat = Heartbeat(sender, heartbeat_s, lock=lock).start() if sender is not None and heartbeat_s else None
@@ -217,6 +220,8 @@ def run(frames: Iterable[tuple[PointCloud, dict | None]], recogniser: Recogniser
             truths.append((frame.timestamp, truth))
             first_t = frame.timestamp if first_t is None else first_t
             last_t = frame.timestamp
+            if on_frame is not None:
+                on_frame(frame, truth)
             handle(recogniser.push(frame), t0, c0)
             if beat is not None:
                 beat.progress()
@@ -233,14 +238,10 @@ def run(frames: Iterable[tuple[PointCloud, dict | None]], recogniser: Recogniser
 
 def drop_frames(frames: Iterable[tuple[PointCloud, Any]], fraction: float, seed: int = 0) -> Iterator[tuple[PointCloud, Any]]:
     """Lose ``fraction`` of the frames at random (robustness tests: a lossy radar link)."""
-    if not 0.0 <= fraction < 1.0:
+    if not 0.0 <= fraction < 1.0:  # checked on the call, not on the first frame
         raise ValueError(f"drop fraction: must be within [0, 1), got {fraction}")
-    import random
-
     rng = random.Random(seed)
-    for item in frames:
-        if rng.random() >= fraction:
-            yield item
+    return (item for item in frames if rng.random() >= fraction)
 
 
 def print_decision(out: TextIO | None = None) -> Callable[[Decision], None]:

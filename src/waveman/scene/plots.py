@@ -1,4 +1,4 @@
-"""Pictures of samples and of the room (matplotlib, Agg; imported only by ``waveman show``)."""
+"""Pictures of samples and of the room (matplotlib figures drawn without pyplot, so no global backend)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from ..io.dataset import Sample
 from ..radar.config import RadarConfig
@@ -14,23 +15,13 @@ from .room import DEFAULT_CLUTTER
 from .scenario import Scenario
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def draw_sample(sample: Sample, out: str | Path, title: str = "") -> Path:
     """3-D point cloud of all frames coloured by time, the per-frame centroid trajectory, and
     range / Doppler over time."""
-    plt = _plt()
     frames = sample.frames
     cloud = concatenate(frames)
     t = np.concatenate([np.full(len(f), f.timestamp) for f in frames]) if len(cloud) else np.zeros(0)
-    fig = plt.figure(figsize=(11, 4.2))
+    fig = Figure(figsize=(11, 4.2))
     ax = fig.add_subplot(1, 3, 1, projection="3d")
     if len(cloud):
         sc = ax.scatter(cloud.x, cloud.y, cloud.z, c=t, cmap="viridis", s=6)
@@ -63,9 +54,9 @@ def draw_sample(sample: Sample, out: str | Path, title: str = "") -> Path:
 def draw_room(scenario: Scenario, out: str | Path) -> Path:
     """Top view of the room: the radar, its field of view and range, clutter, positions P1-P6
     (and the free-position area)."""
-    plt = _plt()
     cfg = RadarConfig.preset(scenario.radar.preset)
-    fig, ax = plt.subplots(figsize=(6.5, 6))
+    fig = Figure(figsize=(6.5, 6))
+    ax = fig.subplots()
     fov = math.radians(cfg.element_beamwidth_deg / 2)
     rmax = cfg.max_range
     a = np.linspace(-fov, fov, 100)
@@ -131,5 +122,4 @@ def _save(fig, out) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    _plt().close(fig)
     return out

@@ -10,7 +10,7 @@ deterministically; each sample's random stream depends only on (seed, sample ind
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 

@@ -31,7 +31,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from ..configio import ConfigError, from_dict, read_toml
+from ..configio import ConfigError, from_dict, read_toml, to_dict
 from ..labels import GESTURES, REJECT_MOTIONS
 from ..radar.config import RadarConfig
 from ..radar.pointcloud import PointCloud
@@ -80,8 +80,6 @@ class Script:
         return self.radar_config.frame_period_s
 
     def room_config(self) -> RoomConfig:
-        from ..configio import to_dict
-
         return RoomConfig(radar_height_m=self.radar.height_m, tilt_deg=self.radar.tilt_deg,
                           system_loss_db=self.radar.system_loss_db, **to_dict(self.room))
 

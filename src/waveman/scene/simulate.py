@@ -15,18 +15,23 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import multiprocessing as mp
 import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..configio import ConfigError, to_dict
 from ..io.dataset import DatasetError, Sample, merge_datasets, open_dataset, write_dataset
+from ..labels import GESTURES, REJECT_MOTIONS
+from ..progress import bar as progress_bar
+from ..radar import dsp, signal
 from ..radar.config import RadarConfig
 from ..radar.pointcloud import PointCloud
+from ..radar.signal import received_power_w
 from . import body as B
 from .detections import FastModel, detect_scatterers
 from .gestures import Motion, Variation, motion_duration_s, perform
@@ -134,8 +139,6 @@ def motion_centroid(scene: SceneFrames, config: RadarConfig) -> np.ndarray:
     the active frames, weighted by received power, counting only those faster than one
     velocity bin (static-clutter removal cancels the rest). The point a position estimator
     can recover from the cloud (the hand centroid is the arm's far end)."""
-    from ..radar.signal import received_power_w
-
     act = scene.active if scene.active.any() else np.ones(len(scene.active), bool)
     S = scene.scatterers[act][:, scene.part >= 0]
     r = np.linalg.norm(S[..., :3], axis=-1)
@@ -167,8 +170,6 @@ def detect_frames(scat: np.ndarray, config: RadarConfig, fidelity: str, rng: np.
     if fidelity == "fast":
         return detect_scatterers(scat, config, rng, fast_model, frame_indices, timestamps)
     if fidelity == "signal":
-        from ..radar import dsp, signal
-
         out = []
         for f in range(scat.shape[0]):
             s = scat[f]
@@ -230,8 +231,6 @@ def simulate_sample(name: str = "wave", *, position: str = "custom", distance_m:
                     return_scene: bool = False):
     """One gesture (or reject motion) sample at a given place: a :class:`Sample`
     (with ``return_scene``: ``(Sample, SceneFrames)``)."""
-    from ..labels import GESTURES, REJECT_MOTIONS
-
     if name not in GESTURES + REJECT_MOTIONS:
         raise ValueError(f"name: {name!r} is unknown; allowed: {', '.join(GESTURES + REJECT_MOTIONS)}")
     if fidelity not in FIDELITIES:
@@ -285,6 +284,8 @@ def simulate_dataset(scenario: Scenario, out_path: str | Path, fidelity: str = "
     if not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers: must be a positive integer, got {workers!r}")
     out_path = Path(out_path)
+    if out_path.is_dir():  # refused now, not after the whole simulation
+        raise ConfigError(f"out_path {out_path}: is a folder; give the dataset file to write inside it")
     specs = scenario.samples(seed)
     if not specs:
         raise ConfigError("scenario: it defines no samples (positions x participants x gestures, free, reject)")
@@ -314,10 +315,8 @@ def simulate_dataset(scenario: Scenario, out_path: str | Path, fidelity: str = "
             path.unlink()
         jobs.append((k, a, b, str(path)))
     shard_paths = [parts / f"shard_{k:05d}.h5" for k in range(math.ceil(len(specs) / shard_size))]
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(specs), initial=done, unit="sample", desc=f"simulate {scenario.name} ({fidelity})",
-               disable=not progress, smoothing=0.1)
+    bar = progress_bar(None, progress, total=len(specs), initial=done, unit="sample",
+                       desc=f"simulate {scenario.name} ({fidelity})", smoothing=0.1)
     args = (scenario.to_dict(), fidelity, seed)
     if workers == 1 or len(jobs) <= 1:
         _init_worker(*args)
@@ -325,8 +324,6 @@ def simulate_dataset(scenario: Scenario, out_path: str | Path, fidelity: str = "
             _, n = _run_shard(job)
             bar.update(n)
     else:
-        import multiprocessing as mp
-
         ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
         with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:
             for _, n in pool.imap_unordered(_run_shard, jobs):

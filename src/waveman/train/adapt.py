@@ -1,48 +1,35 @@
-"""Unsupervised per-session adaptation (``TrainConfig.adapt``: ``"session"``, ``"self"``,
-``"self-pooled"``), used when testing.
+"""Unsupervised test-time adaptation to the test sessions (``TrainConfig.adapt``: ``"self-pooled"``,
+``"co-pooled"``).
 
 A *session* is one person recorded at one place: for mHomeGes, one participant at one distance
 (one folder of the recordings). Much of what differs between the sessions of one data set is
 common to every gesture in the session: radar height and tilt (the participants' median point
 height ranges from -0.33 m to +0.57 m), the viewing angle, which changes every radial velocity,
-and the point density. Two unsupervised steps take that common part out; a third adapts the
-decision boundaries to the session. None uses a label of the session it adapts to.
+and the point density. The steps below take that common part out and adapt the decision
+boundaries to the sessions. None uses a label of the session it adapts to.
 
 1. **Session centring** (:func:`centre_sessions`): every input has its session's mean input
    subtracted, so the classifier sees how a gesture differs from that session's average gesture.
    Training rows are centred with their own session's mean too.
 2. **AdaBN** (:func:`adapt_batchnorm`; Li et al., "Revisiting Batch Normalization for Practical
    Domain Adaptation", ICLR-W 2017): the BatchNorm statistics of the trained model are
-   re-estimated on the session's inputs before the session is classified. The weights stay as
-   trained.
-3. **Self-training** (``adapt="self"`` adds it; :func:`self_train`): the session's AdaBN answers
-   are made class-balanced by Sinkhorn-Knopp scaling (:func:`balanced_assignment`; the balanced
-   pseudo-labels of Asano et al., "Self-labelling via simultaneous clustering and representation
-   learning", ICLR 2020), the more confident half of each class is kept as pseudo-labels
-   (:func:`confident_pseudo_labels`), and a copy of the model is fine-tuned for a few epochs on
-   them together with labelled training rows (the anchors, which keep it from drifting), then
-   adapted with AdaBN again. The session is answered by that copy; the trained model is unchanged.
-   ``adapt="self-pooled"`` (:func:`self_train_pooled`) pools the pseudo-labels of every test
-   session instead and fine-tunes one copy on them, in two rounds; each session is then answered
-   by that copy after AdaBN on the session. That needs the whole test set before any answer: the
-   setting of unsupervised domain adaptation, not of a robot meeting one new person.
-4. **Co-training** (``adapt="co-pooled"``; Blum and Mitchell, "Combining labeled and unlabeled
-   data with co-training", COLT 1998): pooled self-training whose pseudo-labels come from the
-   product of the model's AdaBN probabilities and a second model's probabilities for the same
-   rows (the *teacher*: another view of the same recordings, e.g. the raw pipeline beside the
-   aligned one). Where the two views err differently the product labels better than either, and
-   the fine-tuned copy, which still answers alone, learns from those labels.
-5. **Neighbourhood smoothing** (``TrainConfig.propagate_k``, with any of the modes above;
-   :func:`propagate`): the answers of each session are smoothed over the session's nearest
-   neighbours in input space, one step of label propagation. A session holds dozens of
-   repetitions of every gesture by one person at one place; a repetition that the model gets
-   wrong usually has right-answered repetitions of the same gesture next to it.
-6. **Pair split** (:func:`split_pair`): two gestures that a model confuses but that differ in a
-   scalar measured on each instance (for mHomeGes, lift and up in the mean SNR of their points,
-   higher for lift in every training session) are told apart within each session by a
-   two-Gaussian mixture on that scalar, whose likelihood ratio multiplies the model's answer. It
-   works on saved answers (:mod:`waveman.evaluate.brightness`), not inside
-   :func:`waveman.train.classifier.evaluate`.
+   re-estimated on the session's inputs before the session is classified.
+3. **Pooled self-training** (``adapt="self-pooled"``, :func:`self_train_pooled`): every session's
+   AdaBN answers are made class-balanced by Sinkhorn-Knopp scaling (:func:`balanced_assignment`;
+   the balanced pseudo-labels of Asano et al., ICLR 2020), the most confident share of each class
+   is kept (:func:`confident_pseudo_labels`), the pseudo-labels of all sessions are pooled, and a
+   copy of the model is fine-tuned on them together with labelled training rows (the anchors,
+   which keep it from drifting), in two rounds; each session is then answered by that copy after
+   AdaBN on the session. That needs the whole test set before any answer: the setting of
+   unsupervised domain adaptation, not of a robot meeting one new person.
+4. **Co-training** (``adapt="co-pooled"``; Blum and Mitchell, COLT 1998): pooled self-training whose
+   pseudo-labels come from the product of the model's AdaBN probabilities and a second model's
+   probabilities for the same rows (the *teacher*: another view of the same recordings, e.g. the
+   raw pipeline beside the aligned one). Where the two views err differently the product labels
+   better than either, and the fine-tuned copy, which still answers alone, learns from those labels.
+5. **Neighbourhood smoothing** (``TrainConfig.propagate_k``, with either mode; :func:`propagate`):
+   the answers of each session are smoothed over the session's nearest neighbours in input space,
+   one step of label propagation.
 
 Before any of them, a model whose features hold the SNR-time channel with
 ``FeatureConfig.snr_reference = "session"`` has that channel referenced to its session
@@ -52,27 +39,25 @@ carries the reflectivity of what moves, but its level is set by the session's li
 
 Assumption: the rows of a session cover the gestures about evenly (in mHomeGes every person
 recorded every gesture at every distance). On a session of one gesture, centring would remove
-the gesture itself, and the balanced assignment would spread it over every class. A deployment
-would keep a running mean per user and place instead. Every step is transductive: a session
-is answered after all of its recordings are in.
+the gesture itself, and the balanced assignment would spread it over every class. Every step is
+transductive: a session is answered after all of its recordings are in.
 """
 
 from __future__ import annotations
 
 import copy
-import zlib
+from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
 import torch
-from scipy.special import expit
 from torch import nn
 
-ADAPT_MODES = ("none", "session", "self", "self-pooled", "co-pooled")
+ADAPT_MODES = ("none", "self-pooled", "co-pooled")
 #: The modes that self-train (and read ``TrainConfig.self_train_keep`` / ``self_train_epochs``).
-SELF_TRAINING_MODES = ("self", "self-pooled", "co-pooled")
+SELF_TRAINING_MODES = ("self-pooled", "co-pooled")
 
-#: Self-training (``adapt="self"`` and ``"self-pooled"``): the share of each class's pseudo-labels
+#: Self-training (``adapt="self-pooled"`` and ``"co-pooled"``): the share of each class's pseudo-labels
 #: kept (the most confident), the fine-tuning epochs, the number of labelled training rows mixed
 #: in, and the fine-tuning learning rate as a fraction of the training one. The first two are the
 #: defaults of ``TrainConfig.self_train_keep`` and ``self_train_epochs``.
@@ -80,7 +65,7 @@ SELF_TRAIN_KEEP = 0.5
 SELF_TRAIN_EPOCHS = 3
 SELF_TRAIN_ANCHORS = 2000
 SELF_TRAIN_LR_SCALE = 0.5
-#: Rounds of pooled self-training (``adapt="self-pooled"``): each labels with the previous round's copy.
+#: Rounds of pooled self-training: each labels with the previous round's copy.
 SELF_TRAIN_ROUNDS = 2
 
 
@@ -126,6 +111,18 @@ def reference_snr(x: np.ndarray, sessions: np.ndarray, channel: int,
             block[:, k:] = 0
         out[rows, channel] = block
     return out, shifts
+
+
+def reference_features(fs, sessions):
+    """FeatureSet ``fs`` with its ST channel referenced to each row's session when its spec asks for it
+    (``FeatureConfig.snr_reference="session"``, :func:`reference_snr`); ``fs`` itself otherwise."""
+    f = fs.spec.features if fs.spec.kind == "spectrum" else None
+    if f is None or f.snr_reference == "none":
+        return fs
+    if sessions is None:
+        raise ValueError("features.snr_reference='session' needs the session of every row (sessions=...)")
+    x, _ = reference_snr(fs.x, session_ids(sessions, len(fs)), f.channels.index("ST"))
+    return replace(fs, x=x)
 
 
 def session_means(x: np.ndarray, sessions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:
@@ -198,11 +195,6 @@ def confident_pseudo_labels(q: np.ndarray, keep: float = SELF_TRAIN_KEEP) -> tup
     return rows, lab[rows]
 
 
-def session_seed(seed: int, session: str) -> int:
-    """A per-session seed: the same session gets the same fine-tuning in every run."""
-    return (int(seed) * 1000003 + zlib.crc32(str(session).encode())) % (2 ** 31)
-
-
 def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TRAIN_KEEP,
                           device: str = "cpu", prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(rows, labels) of one session ``x``: ``model``'s AdaBN answers, made class-balanced, the
@@ -247,21 +239,6 @@ def fine_tune(model: nn.Module, x: np.ndarray, y: np.ndarray, *, lr: float, batc
                 loss.backward()
                 opt.step()
     return m.eval()
-
-
-def self_train(model: nn.Module, x: np.ndarray, anchor_x: np.ndarray, anchor_y: np.ndarray, *, lr: float,
-               batch_size: int = 64, label_smoothing: float = 0.0, epochs: int = SELF_TRAIN_EPOCHS,
-               keep: float = SELF_TRAIN_KEEP, seed: int = 0, device: str = "cpu") -> nn.Module:
-    """A copy of ``model`` fitted to one session ``x`` without its labels (``adapt="self"``, step 3
-    of the module docstring): balanced, confident pseudo-labels from the AdaBN answers,
-    ``epochs`` of fine-tuning on them plus the labelled ``anchor_x``/``anchor_y``, AdaBN again. A
-    session with fewer rows than two per class gets AdaBN alone."""
-    rows, lab = session_pseudo_labels(model, x, keep, device)
-    if rows.size == 0:
-        return adapt_batchnorm(model, x, device=device)
-    m = fine_tune(model, np.concatenate([anchor_x, x[rows]]), np.concatenate([anchor_y, lab]), lr=lr,
-                  batch_size=batch_size, label_smoothing=label_smoothing, epochs=epochs, seed=seed, device=device)
-    return adapt_batchnorm(m, x, device=device)
 
 
 def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x: np.ndarray, anchor_y: np.ndarray,
@@ -332,58 +309,3 @@ def propagate(prob: np.ndarray, x: np.ndarray, sessions: np.ndarray, k: int,
         out[rows] = (1.0 - alpha) * logp[rows] + alpha * logp[rows][nb].mean(1)
     q = np.exp(out - out.max(1, keepdims=True))
     return (q / q.sum(1, keepdims=True)).astype(np.float32)
-
-
-#: :func:`split_pair`: a session's rows answered as one of the pair, fewer than this, are left alone.
-SPLIT_MIN_ROWS = 8
-
-
-def two_gaussian_log_odds(b: np.ndarray, iters: int = 50) -> np.ndarray:
-    """log p(b | upper) - log p(b | lower) for a mixture of two 1-D Gaussians of equal weight and one
-    variance fitted to ``b`` by EM (started at the quartiles): the upper component is the one of
-    larger mean. Equal weights encode that the two gestures are about equally frequent."""
-    b = np.asarray(b, np.float64)
-    mu = np.percentile(b, [25.0, 75.0])
-    var = max(float(np.var(b)) / 2.0, 1e-9)
-    for _ in range(iters):
-        ll = -0.5 * (b[:, None] - mu[None]) ** 2 / var
-        r = np.exp(ll - ll.max(1, keepdims=True))
-        r /= r.sum(1, keepdims=True)
-        mu = (r * b[:, None]).sum(0) / np.maximum(r.sum(0), 1e-12)
-        var = max(float((r * (b[:, None] - mu[None]) ** 2).sum()) / b.size, 1e-9)
-    lo, hi = np.argsort(mu)
-    return ((b - mu[lo]) ** 2 - (b - mu[hi]) ** 2) / (2.0 * var)
-
-
-def split_pair(prob: np.ndarray, feature: np.ndarray, sessions: np.ndarray, upper: int, lower: int,
-               min_rows: int = SPLIT_MIN_ROWS) -> np.ndarray:
-    """``prob`` (N, K) with the answers between classes ``upper`` and ``lower`` re-weighted by a
-    per-instance ``feature`` (N,) that is larger for ``upper`` within a session (step 6 of the module
-    docstring). In each session, the rows whose most probable class is one of the two are taken;
-    :func:`two_gaussian_log_odds` of their feature is added to their log-odds of ``upper`` against
-    ``lower``,
-
-        log q_u - log q_l = log p_u - log p_l + log N(f; mu_u, s^2) - log N(f; mu_l, s^2),
-
-    with q_u + q_l = p_u + p_l (the other classes keep their probability): the product of the
-    model's answer and the likelihood ratio of the feature, as for two independent views. Rows with
-    a non-finite feature, and sessions with fewer than ``min_rows`` such rows, keep their answers."""
-    p = np.asarray(prob, np.float64)
-    f = np.asarray(feature, np.float64)
-    sessions = np.asarray(sessions, dtype=object)
-    if len(f) != len(p) or len(sessions) != len(p):
-        raise ValueError(f"split_pair: {len(p)} answers, {len(f)} features and {len(sessions)} sessions")
-    if upper == lower or not (0 <= upper < p.shape[1] and 0 <= lower < p.shape[1]):
-        raise ValueError(f"split_pair: classes {upper} and {lower} must be two different columns of {p.shape[1]}")
-    out = p.copy()
-    top = p.argmax(1)
-    for s in np.unique(sessions):
-        rows = np.flatnonzero((sessions == s) & np.isin(top, [upper, lower]) & np.isfinite(f))
-        if rows.size < max(min_rows, 2):
-            continue
-        pu, pl = np.clip(p[rows, upper], 1e-12, None), np.clip(p[rows, lower], 1e-12, None)
-        z = np.log(pu) - np.log(pl) + two_gaussian_log_odds(f[rows])
-        tot = pu + pl
-        out[rows, upper] = tot * expit(z)
-        out[rows, lower] = tot * expit(-z)
-    return out.astype(np.float32)

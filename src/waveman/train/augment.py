@@ -114,7 +114,6 @@ class Augmenter:
         if not c.active or x.shape[0] == 0:
             return x
         B, C, H, T = x.shape
-        dev, dt = x.device, x.dtype
         on = torch.rand(B, generator=gen) < c.prob
         a = _u(gen, B, c.scale)
         s = _u(gen, B, c.speed)

@@ -1,13 +1,29 @@
-"""``waveman train`` and ``waveman export`` (heavy imports stay inside the handlers)."""
+"""``waveman train`` and ``waveman export``."""
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
+import hashlib
 import json
+import logging
+import shutil
 import sys
+import warnings
 from pathlib import Path
 
-METHOD_CHOICES = ("ours", "baseline", "ts-drspa", "di-gesture", "shufflenet-traj", "5d-dcn")
+import numpy as np
+import torch
+
+from ..features.featurize import extract_features
+from ..io.dataset import open_dataset
+from ..methods import METHODS
+from ..pipeline import Pipeline
+from ..progress import add_quiet_argument, drawing
+from .config import PRESETS, TrainConfig
+from .fit import fit, git_revision
+
+log = logging.getLogger(__name__)
 
 
 def _positions(text: str | None) -> list[str] | None:
@@ -28,21 +44,24 @@ def register(subparsers) -> None:
     p.add_argument("--train-positions", help="comma-separated positions to train on (default: all)")
     p.add_argument("--test-positions", help="comma-separated positions to evaluate on (default: all other "
                                             "positions; with no other position, nothing)")
-    p.add_argument("--method", default="ours", choices=METHOD_CHOICES)
+    p.add_argument("--method", default="ours", choices=tuple(METHODS),
+                   help="a registered method (waveman.methods; default ours)")
     p.add_argument("--enhance", action=argparse.BooleanOptionalAction, default=None,
                    help="train and apply the spectrogram enhancer (default: on for ours)")
     p.add_argument("--attention", choices=("none", "se", "dbca"), default=None,
                    help="GestureNet channel attention (default: dbca for ours, none for baseline)")
     p.add_argument("--align", choices=("paper", "rigid", "none"), default=None, help="alignment method override")
     p.add_argument("--out", required=True, help="run folder, e.g. runs/NAME")
-    p.add_argument("--preset", choices=("paper", "quick"), default="paper")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="paper",
+                   help="training schedule: paper (the paper's 70 epochs) or quick (a few epochs: tests, CI)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", help="auto | cpu | cuda[:N]")
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs (paper: 70)")
     p.add_argument("--threshold", type=float, default=None, help="confidence below which the answer is 'none'")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads (default 1: reproducible, leaves cores to the radar)")
     p.add_argument("--cache-dir", default=None, help="cache featurised datasets here (default: beside --out)")
-    p.add_argument("--no-progress", action="store_true")
+    add_quiet_argument(p)
     p.add_argument("--publish", metavar="PATH.wvm", default=None,
                    help="also copy the bundle to PATH and write PATH's .provenance.json (command, dataset hash, "
                         "seed, scores); `make model` uses it for waveman/assets/default.wvm")
@@ -57,12 +76,6 @@ def register(subparsers) -> None:
 
 
 def _train(args) -> int:
-    import numpy as np
-
-    from ..io.dataset import open_dataset
-    from .classifier import TrainConfig, fit
-    from .data import extract_features, method_spec
-
     ds = open_dataset(args.data)
     if "position" not in ds.meta:
         raise ValueError(f"{args.data}: no 'position' column; cannot split by position")
@@ -80,15 +93,13 @@ def _train(args) -> int:
     te = np.flatnonzero(np.isin(pos, test_pos)) if test_pos else None
     overrides = {"epochs": args.epochs, "seed": args.seed, "attention": args.attention, "enhance": args.enhance,
                  "align_method": args.align, "confidence_threshold": args.threshold}
-    from .classifier import PRESETS
-
     cfg = TrainConfig.for_method(args.method, **{**PRESETS[args.preset]["train"], **overrides})
     out = Path(args.out)
     cache = Path(args.cache_dir) if args.cache_dir else out.parent / ".features"
-    feats = extract_features(ds, method_spec(cfg.method, cfg.align_method), cache_dir=cache,
-                             progress=not args.no_progress)
+    progress = drawing(not args.quiet)
+    feats = extract_features(ds, METHODS[cfg.method].spec(cfg.align_method), cache_dir=cache, progress=progress)
     res = fit(feats, tr, method=args.method, test_idx=te, train_config=cfg, preset=args.preset, device=args.device,
-              out_dir=out, progress=not args.no_progress, num_threads=args.threads)
+              out_dir=out, progress=progress, num_threads=args.threads)
     m = res.metrics
     print(f"trained {args.method} on {train_pos} ({m['num_train']} samples) in {m['train_seconds']:.1f} s "
           f"({m['train_samples_per_s']:.0f} samples/s); final train accuracy {m['final_train_acc']:.3f}")
@@ -102,14 +113,6 @@ def _train(args) -> int:
 
 
 def _publish(bundle: Path, dest: Path, res, args) -> None:
-    import datetime as dt
-    import hashlib
-    import shutil
-
-    import torch
-
-    from .classifier import git_revision
-
     dest.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(bundle, dest)
     scores = {k: v for k, v in res.metrics.items() if isinstance(v, (int, float, dict))}
@@ -124,12 +127,13 @@ def _publish(bundle: Path, dest: Path, res, args) -> None:
 
 
 def _export(args) -> int:
-    import numpy as np
-
-    from ..pipeline import Pipeline
-
+    dest = Path(args.onnx)
+    if dest.is_dir():
+        raise ValueError(f"--onnx {dest}: is a folder; give the .onnx file to write")
     pipe = Pipeline.load(args.bundle)
-    pipe.export_onnx(args.onnx)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporter's tracing chatter
+        pipe.export_onnx(dest)
     size = Path(args.onnx).stat().st_size
     print(f"wrote {args.onnx} ({size / 1e6:.2f} MB; input {pipe.spec.shape}, classes {pipe.classes})")
     if args.check:

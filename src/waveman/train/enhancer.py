@@ -17,8 +17,9 @@ import numpy as np
 import torch
 
 from ..configio import ConfigError, from_dict, to_dict
+from ..features.featurize import density_split
 from ..models.enhancer import CycleGAN, Enhancer
-from .data import density_split
+from ..progress import bar as progress_bar
 
 
 @dataclass(frozen=True)
@@ -77,9 +78,7 @@ def fit_enhancer(x: np.ndarray, density: np.ndarray, config: EnhancerConfig = En
     it = range(config.iterations)
     bar = None
     if progress:
-        from tqdm import tqdm
-
-        it = bar = tqdm(it, desc="enhancer", unit="it", leave=False)
+        it = bar = progress_bar(it, True, desc="enhancer", unit="it", leave=False)
     log: list[dict[str, float]] = []
     t0 = time.perf_counter()
     gan.train()

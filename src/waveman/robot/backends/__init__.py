@@ -1,84 +1,32 @@
 """Robot backends: what an accepted, mapped gesture does. ``log`` prints, ``sim`` moves a
-simulated robot, ``unitree`` drives a Unitree G1 through unitree_sdk2py."""
+simulated robot, ``unitree`` drives a Unitree G1 through unitree_sdk2py, ``g1-dds`` drives it over
+DDS without the SDK."""
 
 from __future__ import annotations
 
-import json
-import math
-import sys
-from typing import Any, TextIO
+from typing import TextIO
 
-from ..behaviours import Behaviour, approach_plan
+from .base import Backend
+from .g1_dds import G1DdsBackend
+from .log import LogBackend
+from .sim import SimBackend
+from .unitree import UnitreeBackend
 
-BACKENDS = ("log", "sim", "unitree")
+__all__ = ["BACKENDS", "Backend", "create_backend"]
 
-
-class Backend:
-    """Executes behaviours. Subclasses override :meth:`act` and :meth:`halt`."""
-
-    name = "base"
-
-    def __init__(self, out: TextIO | None = None):
-        self.out = out if out is not None else sys.stdout
-
-    def emit(self, record: dict[str, Any]) -> None:
-        self.out.write(json.dumps(record, ensure_ascii=False) + "\n")
-        self.out.flush()
-
-    def execute(self, behaviour: Behaviour, message: dict[str, Any]) -> dict[str, Any]:
-        """Run ``behaviour`` for an accepted gesture message; returns (and reports) the action record.
-
-        The record names the motion every backend performs: ``turn_deg`` (left > 0) and
-        ``walk_m`` for approach and turn; an approach without a user position only stops.
-        """
-        record: dict[str, Any] = {"event": "action", "action": behaviour.action, "gesture": message.get("gesture"),
-                                  "seq": message.get("seq"), "confidence": message.get("confidence")}
-        if behaviour.kind == "approach":
-            plan = approach_plan(behaviour, message.get("user"))
-            if plan is None:
-                record["skipped"] = "no user position"
-            else:
-                record["turn_deg"] = round(math.degrees(plan[0]), 2)
-                record["walk_m"] = round(plan[1], 3)
-        elif behaviour.kind == "turn":
-            record["turn_deg"] = behaviour.angle_deg
-        self.act(behaviour, record)
-        self.report(record)
-        return record
-
-    def stop(self, reason: str) -> dict[str, Any]:
-        """Stop all motion now (lost heartbeats, shutdown)."""
-        record = {"event": "action", "action": "stop", "gesture": None, "seq": None, "reason": reason}
-        self.halt(reason)
-        self.report(record)
-        return record
-
-    def act(self, behaviour: Behaviour, record: dict[str, Any]) -> None:
-        """Perform the motion described by ``record`` (see :meth:`execute`)."""
-
-    def halt(self, reason: str) -> None:
-        """Stop every motion."""
-
-    def report(self, record: dict[str, Any]) -> None:
-        """Called after each action; the log backend prints it."""
-
-    def close(self) -> None:
-        pass
+BACKENDS = ("log", "sim", "unitree", "g1-dds")
 
 
 def create_backend(name: str, *, out: TextIO | None = None, print_state: bool = False,
-                   network_interface: str | None = None) -> Backend:
-    """A backend by name (``log``, ``sim``, ``unitree``)."""
+                   network_interface: str | None = None, domain_id: int = 0, timeout_s: float = 1.0) -> Backend:
+    """A backend by name (``log``, ``sim``, ``unitree``, ``g1-dds``); ``domain_id`` and
+    ``timeout_s`` (per request) are the g1-dds backend's."""
     if name == "log":
-        from .log import LogBackend
-
         return LogBackend(out)
     if name == "sim":
-        from .sim import SimBackend
-
         return SimBackend(out, print_state=print_state)
     if name == "unitree":
-        from .unitree import UnitreeBackend
-
         return UnitreeBackend(out, network_interface=network_interface)
+    if name == "g1-dds":
+        return G1DdsBackend(out, domain_id=domain_id, network_interface=network_interface, timeout_s=timeout_s)
     raise ValueError(f"--backend {name!r}: expected one of {', '.join(BACKENDS)}")

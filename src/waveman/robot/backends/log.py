@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import Backend
+from .base import Backend
 
 
 class LogBackend(Backend):

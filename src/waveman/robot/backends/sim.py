@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, TextIO
 
 from ..behaviours import Behaviour
-from . import Backend
+from .base import Backend
 
 
 @dataclass

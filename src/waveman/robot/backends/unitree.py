@@ -4,24 +4,21 @@ The SDK is the public repository ``unitreerobotics/unitree_sdk2_python`` install
 robot's computer; PyPI's ``unitree-sdk2`` is another package without the ``g1`` module. It is
 imported only when this backend is chosen, with a message that says what to install.
 
-Motions: an arm action is ``G1ArmActionClient.ExecuteAction(id)``; a turn is
-``LocoClient.SetVelocity(0, 0, omega, duration)``; an approach walks straight toward the user
-(``SetVelocity(vx, vy, 0, duration)`` in the robot frame: x forward, y left), the heading is
-left as it is; stop is ``StopMove()``.
+Motions come from the table in :mod:`waveman.robot.g1_requests` (the one ``g1-dds`` uses): an
+arm action is ``G1ArmActionClient.ExecuteAction(id)``; a turn is ``LocoClient.SetVelocity(0, 0,
+omega, duration)``; an approach walks straight toward the user (``SetVelocity(vx, vy, 0,
+duration)`` in the robot frame: x forward, y left), the heading is left as it is; stop is
+``StopMove()``, the SDK's name for ``SetVelocity(0, 0, 0, 1)``.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any, TextIO
 
 from ..behaviours import Behaviour
-from . import Backend
-
-#: Arm action ids of the SDK's ``action_map`` (reference/unitree_g1.md), used if the SDK's own
-#: map lacks a name.
-ARM_ACTION_IDS = {"release arm": 99, "clap": 17, "high five": 18, "hug": 19, "hands up": 15,
-                  "face wave": 25, "high wave": 26, "shake hand": 27}
+from ..g1_requests import (ARM, ARM_ACTION_IDS, ARM_EXECUTE_ACTION, LOCO_SET_VELOCITY, SPORT, G1Request,
+                           behaviour_requests, stop_move)
+from .base import Backend
 
 INSTALL_HINT = ("the unitree backend needs unitree_sdk2py from https://github.com/unitreerobotics/"
                 "unitree_sdk2_python (pip install it from a clone on the robot's computer; PyPI's "
@@ -59,30 +56,28 @@ class UnitreeBackend(Backend):
         self.arm = arm_mod.G1ArmActionClient()
         self.arm.SetTimeout(timeout_s)
         self.arm.Init()
-        self.action_ids = {**ARM_ACTION_IDS, **dict(getattr(arm_mod, "action_map", {}) or {})}
+        self.action_ids = dict(ARM_ACTION_IDS)  # g1_requests' table: the ids g1-dds sends too
 
     def act(self, behaviour: Behaviour, record: dict[str, Any]) -> None:
-        if behaviour.kind == "arm":
-            if behaviour.arm_action not in self.action_ids:
-                raise ValueError(f"arm_action {behaviour.arm_action!r}: not one of {sorted(self.action_ids)}")
-            self.arm.ExecuteAction(self.action_ids[behaviour.arm_action])
-        elif behaviour.kind == "stop":
-            self.loco.StopMove()
-        elif behaviour.kind == "turn":
-            turn = math.radians(record["turn_deg"])
-            rate = math.radians(behaviour.yaw_rate_deg_s)
-            if turn:
-                self.loco.SetVelocity(0.0, 0.0, math.copysign(rate, turn), abs(turn) / rate)
-        elif behaviour.kind == "approach" and record.get("walk_m"):
-            left = math.radians(record["turn_deg"])   # direction of the user, left of forward
-            v = behaviour.speed_mps
-            self.loco.SetVelocity(v * math.cos(left), v * math.sin(left), 0.0, record["walk_m"] / v)
+        for request in behaviour_requests(behaviour, record):  # the table g1-dds uses too
+            self.call(request)
+
+    def call(self, request: G1Request) -> int:
+        """Send ``request`` through the SDK client method that builds it; the SDK's status code."""
+        p = request.params()
+        if request == stop_move():
+            return self.loco.StopMove()  # the SDK's name for this very request
+        if (request.service, request.api_id) == (SPORT, LOCO_SET_VELOCITY):
+            return self.loco.SetVelocity(*p["velocity"], p["duration"])
+        if (request.service, request.api_id) == (ARM, ARM_EXECUTE_ACTION):
+            return self.arm.ExecuteAction(p["data"])
+        raise ValueError(f"no SDK method for {request.service} API {request.api_id}")
 
     def halt(self, reason: str) -> None:
-        self.loco.StopMove()
+        self.call(stop_move())
 
     def close(self) -> None:
         try:
-            self.loco.StopMove()
+            self.call(stop_move())
         except Exception:  # the link may already be gone at shutdown
             pass

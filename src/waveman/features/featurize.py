@@ -1,149 +1,28 @@
-"""Turning gesture instances into model inputs: one :class:`FeatureSpec` per method.
+"""Gesture instances -> model inputs, per :class:`~waveman.features.spec.FeatureSpec`.
 
-The spec says which input a classifier reads and how it is made from the point clouds:
-
-* ``kind="spectrum"``: alignment (``align_method`` ``paper | rigid | none``) then the
-  time-spectrograms of :func:`waveman.features.spectrogram.spectrograms` -> ``(C, H, T)``;
-* ``kind="range_angle"``: DI-Gesture's dynamic range-angle images, one amplitude-weighted
-  range x azimuth histogram of the moving reflections per time step -> ``(T, R, A)``.
-
-:func:`featurize` maps one instance; :func:`extract_features` a whole dataset, once, into a
-:class:`FeatureSet` of preloaded arrays (cached on disk by dataset hash + spec), which is what
-training and evaluation index into. Instances that cannot be featurised (too few frames, no
-points, alignment unusable) get zeros and ``usable=False``; they are never an exception.
+:func:`featurize` maps one instance (what the runtime pipeline calls per segment);
+:func:`extract_features` a whole dataset, once, into a :class:`FeatureSet` of preloaded arrays
+(cached on disk by dataset hash + spec key), which is what training and evaluation index into.
+Instances that cannot be featurised (too few frames, no points, alignment unusable) get zeros and
+``usable=False``; they are never an exception.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from ..configio import ConfigError, from_dict, to_dict
-from ..features import table
-from ..features.align import AlignConfig, align, turn
-from ..features.attenuate import attenuate
-from ..features.spectrogram import FeatureConfig, spectrograms, time_resample
+from ..io.dataset import Dataset, open_dataset
 from ..labels import NONE
-
-#: Spec fields of the range-angle input (DI-Gesture); the spectrum input lives in FeatureConfig.
-KINDS = ("spectrum", "range_angle")
-
-
-@dataclass(frozen=True)
-class _SpecScalars:
-    """The plain fields of :class:`FeatureSpec`; configio type-checks them on loading."""
-
-    kind: Literal["spectrum", "range_angle"] = "spectrum"
-    align_method: Literal["paper", "rigid", "none"] = "paper"
-    min_frames: int = 4
-    ra_time_steps: int = 16
-    ra_range_bins: int = 16
-    ra_azimuth_bins: int = 16
-    ra_range_m: tuple[float, float] = (0.0, 6.0)
-    ra_azimuth_deg: tuple[float, float] = (-70.0, 70.0)
-    min_speed_mps: float = 0.05
-    snr_loss_db: float = 0.0
-    yaw_deg: float = 0.0
-
-
-@dataclass(frozen=True)
-class FeatureSpec(_SpecScalars):
-    """How an instance becomes a model input (saved in every bundle).
-
-    ``min_frames``: fewer frames make the instance unusable. ``min_speed_mps``: reflections
-    slower than this are left out of the *dynamic* range-angle image. ``snr_loss_db``: the instance
-    as the radar would see it farther away, every reflection this many dB weaker
-    (:func:`waveman.features.attenuate.attenuate`; 0 = as recorded, left out of :meth:`to_dict`).
-    ``yaw_deg``: the (aligned) instance turned that far about its vertical axis, as if made facing off
-    the radar's axis (:func:`waveman.features.align.turn`; 0 = as recorded, left out of :meth:`to_dict`).
-    """
-
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    align: AlignConfig = field(default_factory=AlignConfig)
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ConfigError(f"spec.kind: {self.kind!r} is not one of {list(KINDS)}")
-        if self.align_method not in ("paper", "rigid", "none"):
-            raise ConfigError(f"spec.align_method: {self.align_method!r} is not one of paper, rigid, none")
-        if self.min_frames < 1:
-            raise ConfigError(f"spec.min_frames: must be >= 1, got {self.min_frames}")
-        for k in ("ra_time_steps", "ra_range_bins", "ra_azimuth_bins"):
-            if getattr(self, k) < 2:
-                raise ConfigError(f"spec.{k}: must be >= 2, got {getattr(self, k)}")
-        if not (np.isfinite(self.snr_loss_db) and self.snr_loss_db >= 0):
-            raise ConfigError(f"spec.snr_loss_db: must be a finite number of dB >= 0, got {self.snr_loss_db}")
-        if not (np.isfinite(self.yaw_deg) and abs(self.yaw_deg) <= 90):
-            raise ConfigError(f"spec.yaw_deg: must be a finite angle within +-90 degrees, got {self.yaw_deg}")
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        if self.kind == "spectrum":
-            return self.features.shape
-        return (self.ra_time_steps, self.ra_range_bins, self.ra_azimuth_bins)
-
-    @property
-    def channels(self) -> tuple[str, ...]:
-        return self.features.channels if self.kind == "spectrum" else ("DRAI",)
-
-    def to_dict(self) -> dict[str, Any]:
-        scalars = to_dict(_SpecScalars(**{k: getattr(self, k) for k in _SpecScalars.__dataclass_fields__}))
-        for k in ("snr_loss_db", "yaw_deg"):  # the specs (and cache keys) of the recorded instances stay as they were
-            if not scalars[k]:
-                del scalars[k]
-        return {**scalars, "features": self.features.to_dict(), "align": self.align.to_dict()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], section: str = "spec") -> "FeatureSpec":
-        d = dict(data)
-        feats = FeatureConfig.from_dict(d.pop("features", {}), f"{section}.features")
-        al = AlignConfig.from_dict(d.pop("align", {}), f"{section}.align")
-        spec = from_dict(_SpecScalars, d, section)
-        return cls(features=feats, align=al, **{k: getattr(spec, k) for k in _SpecScalars.__dataclass_fields__})
-
-    def key(self) -> str:
-        """Hash of what determines the model input: the reported user position
-        (``AlignConfig.USER_FIELDS``) does not change a feature, so it is left out (a cache or a
-        saved evaluation job stays valid when only the user estimator changes)."""
-        d = self.to_dict()
-        d["align"] = {k: v for k, v in d["align"].items() if k not in AlignConfig.USER_FIELDS}
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-
-
-#: The input of each training method (Section V and Table IV).
-#: Ours / Ours-Basic use the default 3 channels (DT, XT, ZT); TS-DRSPA and ShuffleNet-Traj the
-#: classic range/Doppler/azimuth-time stack; 5D-DCN adds elevation (a 4-channel spectrum).
-METHOD_SPECS: dict[str, dict[str, Any]] = {
-    "ours": {"kind": "spectrum", "align_method": "paper", "preset": "aligned"},
-    "baseline": {"kind": "spectrum", "align_method": "none", "preset": "raw"},
-    "ts-drspa": {"kind": "spectrum", "align_method": "none", "preset": "raw", "channels": ("RT", "DT", "HT")},
-    "shufflenet-traj": {"kind": "spectrum", "align_method": "none", "preset": "raw", "channels": ("RT", "DT", "HT")},
-    "5d-dcn": {"kind": "spectrum", "align_method": "none", "preset": "raw", "channels": ("RT", "DT", "HT", "ET")},
-    "di-gesture": {"kind": "range_angle", "align_method": "none", "preset": "raw"},
-}
-
-
-def method_spec(method: str, align_method: str | None = None, align_config: AlignConfig | None = None) -> FeatureSpec:
-    """The FeatureSpec of a training method; ``align_method`` overrides (ablations)."""
-    if method not in METHOD_SPECS:
-        raise ValueError(f"method: unknown {method!r}; choose one of {list(METHOD_SPECS)}")
-    m = METHOD_SPECS[method]
-    al = align_config or AlignConfig()
-    am = align_method or m["align_method"]
-    # the window follows the alignment: aligned instances sit at (0, y0, 0), raw ones anywhere
-    preset = "aligned" if am != "none" else "raw"
-    fc = FeatureConfig.preset(preset, reference_distance_m=al.reference_distance_m)
-    if "channels" in m:
-        fc = fc.replace(channels=tuple(m["channels"]))
-    return FeatureSpec(kind=m["kind"], align_method=am, features=fc, align=al)
-
+from ..progress import bar as progress_bar
+from . import table
+from .align import align
+from .spec import FeatureSpec
+from .spectrogram import spectrograms, time_resample
 
 # -- one instance ---------------------------------------------------------------------------------
 
@@ -185,12 +64,6 @@ def featurize(frames: Sequence, spec: FeatureSpec) -> Featurized:
         n = len(frames)
     except TypeError:
         return Featurized(zeros, False, f"not a frame sequence ({type(frames).__name__})", None, 0.0)
-    if spec.snr_loss_db and n:
-        try:
-            frames = attenuate(frames, spec.snr_loss_db)
-        except (AttributeError, TypeError, ValueError) as exc:  # not PointCloud frames
-            return Featurized(zeros, False, f"bad instance: {exc}", None, 0.0)
-        n = len(frames)
     if n < spec.min_frames:
         return Featurized(zeros, False, f"{n} frames, need at least {spec.min_frames}", None, 0.0)
     try:
@@ -198,8 +71,6 @@ def featurize(frames: Sequence, spec: FeatureSpec) -> Featurized:
         density = float(len(aligned.points)) / max(n, 1)
         if not aligned.usable:
             return Featurized(zeros, False, aligned.reason, aligned.user, density)
-        if spec.yaw_deg:
-            turn(aligned.points, np.radians(spec.yaw_deg))
         if spec.kind == "spectrum":
             x = spectrograms(aligned, spec.features)
         else:
@@ -288,8 +159,6 @@ def extract_features(dataset, spec: FeatureSpec, cache_dir: str | Path | None = 
     result is also memoised (the protocol featurises each dataset once per spec, then trains many
     models on it).
     """
-    from ..io.dataset import Dataset, open_dataset
-
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     sha = ds.sha256()
     key = (sha, spec.key())
@@ -312,9 +181,7 @@ def extract_features(dataset, spec: FeatureSpec, cache_dir: str | Path | None = 
         user = np.full((n, len(USER_FIELDS)), np.nan)
         it = range(n)
         if progress:
-            from tqdm import tqdm
-
-            it = tqdm(it, desc=f"features {spec.kind}/{spec.align_method}", unit="sample", leave=False)
+            it = progress_bar(it, True, desc=f"features {spec.kind}/{spec.align_method}", unit="sample", leave=False)
         for i in it:
             f = featurize(ds[i].frames, spec)
             x[i], usable[i], density[i] = f.x, f.usable, f.density

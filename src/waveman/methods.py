@@ -1,0 +1,117 @@
+"""One registry of recognition methods: ours, its ablation rows and the reproduced baselines.
+
+A :class:`Method` says everything a method is, beside its training schedule: how the input is
+made (alignment method, input kind and channels: :meth:`Method.spec`), which classifier reads it
+(model, attention), whether sparse spectrograms are enhanced first, and whether reject motions
+are learnt as a class. It is the one place a method is defined::
+
+    method("ours")                      # alignment + enhancer + GestureNet/DBCA (Sec. IV)
+    method("alignment").attention       # "none": a Table III row, dataclasses.replace of ours
+    list(METHODS)                       # every registered name
+
+The Table III ablation rows are :func:`dataclasses.replace` of ``ours``; the Table IV methods are
+entries of their own (:mod:`waveman.models.baselines`). :data:`ABLATION_ROWS` and
+:data:`COMPARISON_ROWS` give the tables' row labels in the paper's order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from .features.align import AlignConfig
+from .features.spec import FeatureSpec
+from .features.spectrogram import FeatureConfig
+
+#: The classic range / Doppler / azimuth-time stack of TS-DRSPA and ShuffleNet-Traj.
+RANGE_DOPPLER_AZIMUTH = ("RT", "DT", "HT")
+
+
+@dataclass(frozen=True)
+class Method:
+    """A recognition method.
+
+    Parameters
+    ----------
+    name : registry name (``ours``, ``baseline``, ``alignment``, ``ts-drspa``, ...).
+    align_method : ``paper`` (Eq. (align_with_proj), Sec. IV-B), ``rigid`` or ``none`` (raw clouds).
+    kind : ``spectrum`` (time-spectrograms, (C, H, T)) or ``range_angle`` (DI-Gesture's images).
+    channels : spectrogram channels; empty = the feature preset's own (DT, XT, ZT).
+    model : classifier name in :mod:`waveman.models.registry`.
+    attention : GestureNet's channel attention (``dbca``, ``se`` or ``none``).
+    enhance : train and apply the CycleGAN enhancer (Sec. IV-C) before the classifier.
+    reject_class : learn reject motions (label ``none``) as one more class.
+    """
+
+    name: str
+    align_method: Literal["paper", "rigid", "none"] = "paper"
+    kind: Literal["spectrum", "range_angle"] = "spectrum"
+    channels: tuple[str, ...] = ()
+    model: str = "gesturenet"
+    attention: str = "dbca"
+    enhance: bool = True
+    reject_class: bool = True
+
+    @property
+    def aligned(self) -> bool:
+        """Whether the method reads aligned clouds (the ``ours`` family) rather than raw ones."""
+        return self.align_method != "none"
+
+    def spec(self, align_method: str | None = None, align: AlignConfig | None = None) -> FeatureSpec:
+        """The FeatureSpec of this method; ``align_method`` overrides its own (a training override).
+
+        The spectrogram windows follow the alignment: aligned instances sit at (0, y0, 0), raw ones
+        anywhere in the room."""
+        al = align or AlignConfig()
+        am = align_method or self.align_method
+        fc = FeatureConfig.preset("aligned" if am != "none" else "raw", reference_distance_m=al.reference_distance_m)
+        if self.channels:
+            fc = fc.replace(channels=tuple(self.channels))
+        return FeatureSpec(kind=self.kind, align_method=am, features=fc, align=al)
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register(m: Method) -> Method:
+    """Add ``m`` to :data:`METHODS` (a name is registered once)."""
+    if m.name in METHODS:
+        raise ValueError(f"method {m.name!r} is registered already")
+    METHODS[m.name] = m
+    return m
+
+
+def method(name: str) -> Method:
+    """The registered method ``name``; ValueError listing the valid names otherwise."""
+    try:
+        return METHODS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"method: unknown {name!r}; choose one of {list(METHODS)}") from None
+
+
+OURS = register(Method("ours"))
+#: Ours-Basic / Table III's "Baseline (Raw Only)": no alignment, no enhancer, no attention.
+BASELINE = register(replace(OURS, name="baseline", align_method="none", attention="none", enhance=False))
+# Table III ablation rows.
+register(replace(OURS, name="alignment", attention="none", enhance=False))
+register(replace(OURS, name="alignment+enhancement", attention="none"))
+register(replace(OURS, name="attention", align_method="none", enhance=False))
+# Table IV: the reproduced methods, each with its own input and classifier.
+register(Method("ts-drspa", align_method="none", channels=RANGE_DOPPLER_AZIMUTH, model="ts-drspa",
+                attention="none", enhance=False))
+register(Method("di-gesture", align_method="none", kind="range_angle", model="di-gesture", attention="none",
+                enhance=False))
+register(Method("shufflenet-traj", align_method="none", channels=RANGE_DOPPLER_AZIMUTH, model="shufflenet-traj",
+                attention="none", enhance=False))
+register(Method("5d-dcn", align_method="none", channels=(*RANGE_DOPPLER_AZIMUTH, "ET"), model="5d-dcn",
+                attention="none", enhance=False))
+
+#: Table III rows in the paper's order: (row label, method).
+ABLATION_ROWS: tuple[tuple[str, str], ...] = (
+    ("Baseline (Raw Only)", "baseline"), ("w/ Alignment", "alignment"),
+    ("w/ Alignment+Enh.", "alignment+enhancement"), ("w/ Attention Only", "attention"),
+    ("Full Ours (A+E+Attn)", "ours"))
+#: Table IV rows: (row label, method).
+COMPARISON_ROWS: tuple[tuple[str, str], ...] = (
+    ("TS-DRSPA", "ts-drspa"), ("DI-Gesture", "di-gesture"), ("ShuffleNet-Traj", "shufflenet-traj"),
+    ("5D-DCN", "5d-dcn"), ("Ours-Basic", "baseline"), ("Ours", "ours"))
