@@ -10,6 +10,7 @@ from pathlib import Path
 from ..configio import read_toml
 from ..io.dataset import open_dataset
 from ..io.mhomeges import load_samples
+from ..progress import add_quiet_argument, drawing
 from .align import AlignConfig
 from .figures import manifold, spectrogram_panels
 from .report import (SampleSet, channel_triples, compute, logistic_accuracy, manifold_embeddings, select, summarise,
@@ -49,11 +50,13 @@ def register(subparsers) -> None:
     p.add_argument("--weight", default="count", choices=("count", "amplitude"),
                    help="histogram weights of the measured spectrograms (FeatureConfig.weight)")
     p.add_argument("--no-figures", action="store_true", help="numbers only")
+    add_quiet_argument(p)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    progress = drawing(not args.quiet)
     if args.max_per_group < 1:
         raise ValueError("--max-per-group: must be >= 1")
     align_cfg = AlignConfig.from_dict(read_toml(args.align).get("align", {})) if args.align else AlignConfig()
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.mhomeges:
         distances = [float(d) for d in args.distances.split(",")]
         users = args.users.split(",") if args.users else None
-        ds = SampleSet(load_samples(args.mhomeges, distances=distances, users=users),
+        ds = SampleSet(load_samples(args.mhomeges, distances=distances, users=users, progress=progress),
                        {"mhomeges": str(args.mhomeges), "distances": distances, "users": users})
         source, name = ds.description, f"mHomeGes {args.mhomeges}"
         train = tuple(args.train.split(",")) if args.train else ("1.2m", "1.35m", "1.5m", "1.65m")
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if len(present) < 2:
         raise ValueError(f"{name}: gesture samples at one position only ({', '.join(present)}); "
                          "cross-position measurements need two or more")
-    c = compute(ds, rows, align_cfg, args.method, weight=args.weight)
+    c = compute(ds, rows, align_cfg, args.method, weight=args.weight, progress=progress)
     emb = manifold_embeddings(c, channels, seed=args.seed)
     summary = summarise(c, channels, train, emb)
     summary.update({"dataset": source, "method": args.method, "weight": args.weight,
@@ -103,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
                      f"{100 * raw_ranked[tuple(r['channels'])]:.1f}% | "
                      f"{'' if lr is None else f'{100 * lr:.1f}%'} |\n")
     if args.sweep:
-        summary["sweep"] = sweep(ds, rows, align_cfg, args.method, channels, train)
+        summary["sweep"] = sweep(ds, rows, align_cfg, args.method, channels, train, progress=progress)
         text += "\nAlignConfig sweep (one parameter at a time, medians over positions):\n\n" + sweep_markdown(summary["sweep"])
     if not args.no_figures:
         gesture = args.gesture or sorted(set(c.gesture))[0]
