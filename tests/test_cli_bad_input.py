@@ -61,6 +61,8 @@ CASES = [
     ("show @tiny.h5 --select nokey=1 --out @x.png", "no meta column 'nokey'"),
     ("show @tiny.h5 --select position=P9 --out @x.png", "no sample"),
     ("show @tiny.h5", "--out"),
+    # import mhomeges
+    ("import mhomeges @dir --out @out/m.h5", "no mHomeGes recordings"),
     # features
     ("features --data @missing.h5 --out @out/f", "missing.h5"),
     ("features --data @text.txt --out @out/f", "not a readable HDF5"),
@@ -87,6 +89,7 @@ CASES = [
     ("evaluate cross-distance --data @missing --out @out/e2", "missing"),
     ("evaluate cross-distance --data @text.txt --out @out/e2", "text.txt"),
     ("evaluate cross-distance --config @unknown_key.toml --data @dir --out @out/e2", "nonsense_key"),
+    ("evaluate recordings --model @bundle.wvm --data @dir --out @out/er", "no mHomeGes recordings"),
     # serve: the source path is checked first, before the key and the model
     ("serve --source replay:@missing.h5", "missing.h5"),
     ("serve --source replay:@text.txt", "not a readable HDF5"),

@@ -17,7 +17,7 @@ from .configio import ConfigError
 from .dashboard import cli as dashboard_cli
 from .evaluate import cli as evaluate_cli
 from .features import cli as features_cli
-from .io import inspect_cli
+from .io import import_cli, inspect_cli
 from .io.ti import TIError
 from .radar import demo as radar_demo
 from .robot import cli as robot_cli
@@ -30,6 +30,7 @@ from .train import cli as train_cli
 STAGES: tuple[ModuleType, ...] = (
     radar_demo,       # radar-demo, radar-info
     scene_cli,        # simulate, show
+    import_cli,       # import mhomeges
     features_cli,     # features
     train_cli,        # train, export
     evaluate_cli,     # evaluate

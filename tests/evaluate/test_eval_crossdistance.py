@@ -318,3 +318,12 @@ def test_the_depth_channel_of_an_aligned_gesture_sits_about_the_reference_distan
 
 def test_recipes_set_every_recipe_field():
     assert {k: set(r) for k, r in RECIPES.items()} == {k: set(RECIPES["plain"]) for k in RECIPES}
+
+
+def test_a_recipe_is_described_in_one_line_without_its_unset_fields():
+    from waveman.evaluate.config import describe
+
+    assert describe("cotrain") == ("methods=alignment,baseline, aligned_channels=DT,XT,YT,ZT,ST, training=augmented, "
+                                   "augment_keep=0.1,1, adapt=co-pooled, self_train_keep=0.8, self_train_epochs=8, "
+                                   "propagate=5")
+    assert "None" not in describe("plain") and "self_train_keep" not in describe("plain")

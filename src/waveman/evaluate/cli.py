@@ -9,9 +9,10 @@ import shlex
 import sys
 
 from ..progress import add_quiet_argument, drawing
-from .config import RECIPES, CrossDistanceConfig, CrossPositionConfig, load
+from .config import RECIPES, CrossDistanceConfig, CrossPositionConfig, describe, load
 from .crossdistance import cross_distance
 from .crossposition import cross_position
+from .recordings import evaluate_recordings
 
 SCHEDULES = ("paper", "quick")
 SCHEDULE_HELP = "training schedule: paper (the paper's 70 epochs) or quick (a few epochs: tests, CI)"
@@ -54,8 +55,7 @@ def register(subparsers) -> None:
                         description="Train on recordings at near distances, test at far ones and on participants "
                                     "never trained on. Every run writes OUT/config.toml, results.json and "
                                     "report.md; a rerun resumes. Recipes: "
-                                    + "; ".join(f"{k}: {', '.join(f'{f}={v}' for f, v in r.items())}"
-                                                for k, r in RECIPES.items()) + ".")
+                                    + "; ".join(f"{k}: {describe(k)}" for k in RECIPES) + ".")
     cd.add_argument("--config", metavar="RUN.toml", help="read the settings from this file (flags override it)")
     cd.add_argument("--data", help="folder of recordings (mHomeGes layout: longGes_<d>m/<user>/...)")
     cd.add_argument("--test-data", help="folder to test on (default: --data)")
@@ -74,6 +74,20 @@ def register(subparsers) -> None:
     cd.add_argument("--docs", help="also write this page's section (docs/results.md)")
     add_quiet_argument(cd)
     cd.set_defaults(func=_cross_distance)
+
+    rc = sub.add_parser("recordings", help="score a bundle on real recordings, one repetition at a time",
+                        description="Every repetition of the recordings (mHomeGes layout; each file's last segment "
+                                    "left out) goes through the bundle. Writes OUT/results.json, report.md and "
+                                    "predictions.csv.")
+    rc.add_argument("--model", required=True, help="model bundle (.wvm)")
+    rc.add_argument("--data", required=True, help="folder of recordings (longGes_<d>m/<user>/point_*.csv[.gz])")
+    rc.add_argument("--out", required=True, help="report folder")
+    rc.add_argument("--distances", type=_floats, metavar="M,M,...", help="only these distances, metres (default all)")
+    rc.add_argument("--users", type=_names, metavar="U,...", help="only these participants: 806 or U806 (default all)")
+    rc.add_argument("--resample", action="store_true",
+                    help="resample the recordings to the bundle's frame period (nearest frame) instead of refusing")
+    add_quiet_argument(rc)
+    rc.set_defaults(func=_recordings)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -100,4 +114,12 @@ def _cross_distance(args) -> int:
         "holdout_users", "methods", "workers", "docs")))
     cross_distance(cfg, command=_command(), progress=drawing(not args.quiet))
     print(f"wrote {cfg.out}/results.json and {cfg.out}/report.md")
+    return 0
+
+
+def _recordings(args) -> int:
+    res = evaluate_recordings(args.model, args.data, args.out, distances=args.distances, users=args.users,
+                              resample=args.resample, progress=drawing(not args.quiet))
+    print(f"accuracy {res['accuracy']:.1%} over {res['n']} repetitions; wrote {args.out}/results.json and "
+          f"{args.out}/report.md")
     return 0

@@ -53,6 +53,14 @@ RECIPES: dict[str, dict[str, Any]] = {
 RECIPE_FIELDS = tuple(RECIPES["plain"])
 
 
+def describe(recipe: str) -> str:
+    """``recipe``'s settings in one line (``methods=alignment,baseline, ...``; unset ones left out)."""
+    def text(v: Any) -> str:
+        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) if isinstance(v, tuple) else str(v)
+
+    return ", ".join(f"{k}={text(v)}" for k, v in RECIPES[recipe].items() if v is not None)
+
+
 def _positive(name: str, value: int | None) -> None:
     if value is not None and value < 1:
         raise ConfigError(f"{name}: must be an integer >= 1, got {value}")

@@ -59,6 +59,11 @@ CORRUPT_FRAME_FRACTION = 0.2
 
 _NAME = re.compile(r"^point_(?P<user>\d+)_(?P<dist>\d+(?:\.\d+)?)m_(?P<gesture>.*)\.csv(?:\.gz)?$")
 _FOLDER = re.compile(r"^longGes_(?P<dist>\d+(?:\.\d+)?)m$")
+#: The folder of unscripted daily motion (walking, small movements, piano playing): reject motions.
+DAILY_FOLDER = "dailyRandom"
+#: Label of a reject motion, as on the simulator's ``kind="reject"`` rows.
+REJECT_LABEL = "none"
+_DAILY_NAME = re.compile(r"^point_(?P<user>\d+)_[^_]*\.csv(?:\.gz)?$")
 
 
 class MHomeGesError(ValueError):
@@ -179,6 +184,7 @@ class Recording:
     user: str
     distance_m: float
     gesture: str
+    kind: str = "gesture"  # "reject": a daily-motion file of dailyRandom/ (:func:`scan_daily`)
 
 
 def parse_name(path: str | Path) -> tuple[str, float, str] | None:
@@ -235,15 +241,20 @@ def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5,
     ``position`` the distance folder (``"2.55m"``), ``distance_m`` the folder's nominal distance
     (the person stood straight in front of the radar, so ``azimuth_deg = elevation_deg = 0`` are
     nominal too, not measured), ``fidelity = "real"``.
+
+    A daily-motion file (``rec.kind == "reject"``) is cut the same way; its segments are reject
+    motions (:func:`scan_daily`).
     """
     reps = split_repetitions(read_recording(rec.path), gap_frames=gap_frames, min_frames=min_frames)
     if drop_trailing:
         reps = reps[:-1]
+    reject = rec.kind == "reject"
+    nominal = float("nan") if reject else 0.0  # nobody measured where a daily motion happened
     return [Sample(frames=r, meta={
-        "participant": f"U{rec.user}", "gesture": rec.gesture, "label": rec.gesture,
-        "position": f"{rec.distance_m:g}m", "distance_m": float(rec.distance_m), "azimuth_deg": 0.0,
-        "elevation_deg": 0.0, "posture": "standing", "repetition": i, "seed": 0, "fidelity": "real",
-        "kind": "gesture", "source": rec.path.name}) for i, r in enumerate(reps)]
+        "participant": f"U{rec.user}", "gesture": rec.gesture, "label": REJECT_LABEL if reject else rec.gesture,
+        "position": DAILY_FOLDER if reject else f"{rec.distance_m:g}m", "distance_m": float(rec.distance_m),
+        "azimuth_deg": nominal, "elevation_deg": nominal, "posture": "standing", "repetition": i, "seed": 0,
+        "fidelity": "real", "kind": rec.kind, "source": rec.path.name}) for i, r in enumerate(reps)]
 
 
 def load_samples(root: str | Path, distances: Iterable[float] | None = None, users: Iterable[str] | None = None,
@@ -274,8 +285,132 @@ def load_samples(root: str | Path, distances: Iterable[float] | None = None, use
     return out
 
 
-def convert(root: str | Path, out_path: str | Path, **selection) -> Path:
-    """Write the selected recordings as a WaveMan HDF5 dataset (readable by ``open_dataset``)."""
-    samples = load_samples(root, **selection)
+def scan_daily(root: str | Path) -> list[Recording]:
+    """Index the daily-motion files ``dailyRandom/point_<user>_<tag>.csv[.gz]`` under ``root``, by user.
+
+    An absent folder gives ``[]``. Each is a :class:`Recording` of ``kind="reject"``, ``gesture``
+    ``"dailyRandom"`` and ``distance_m`` NaN (the data set does not say where the person was);
+    misnamed files are skipped with one warning that counts them.
+    """
+    folder = Path(root) / DAILY_FOLDER
+    if not folder.is_dir():
+        return []
+    found, skipped = [], []
+    for path in sorted(folder.glob("*.csv*")):
+        m = _DAILY_NAME.match(path.name)
+        if not m:
+            skipped.append(path.name)
+            continue
+        found.append(Recording(path, m["user"], float("nan"), DAILY_FOLDER, kind="reject"))
+    if skipped:
+        warnings.warn(f"mhomeges.scan_daily({root}): skipped {len(skipped)} file(s) not named "
+                      f"point_<user>_<tag>.csv[.gz], e.g. {skipped[:3]}", stacklevel=2)
+    return sorted(found, key=lambda r: r.user)
+
+
+def _user_ids(users: Iterable[str]) -> list[str]:
+    ids = []
+    for u in users:
+        uid = str(u).strip().removeprefix("U").removeprefix("u")
+        if not uid.isdigit():
+            raise MHomeGesError(f"users: {u!r} is not a participant id like U804 or 804")
+        ids.append(uid)
+    return ids
+
+
+def select_recordings(root: str | Path, distances: Iterable[float] | None = None,
+                      users: Iterable[str] | None = None, gestures: Iterable[str] | None = None,
+                      reject: bool = False) -> list[Recording]:
+    """The recordings under ``root`` of the wanted distances, users and gestures (None = all), read
+    from the file names only. A wanted distance or user the folder lacks is an error that lists
+    what it has.
+
+    Parameters
+    ----------
+    root
+        The mHomeGes folder (``longGes_<d>m/<user>/...``, optionally ``dailyRandom/``).
+    distances
+        Distance folders in metres (matched to 1 mm); they do not filter the daily-motion files,
+        whose distance is unknown.
+    users
+        Participants, ``"U804"`` or ``"804"``; they filter the daily-motion files too.
+    gestures
+        Gesture names of :data:`GESTURES`.
+    reject
+        Also the daily-motion files of ``dailyRandom/`` (:func:`scan_daily`), after the gestures.
+    """
+    recs = scan(root)
+    daily = scan_daily(root) if reject else []
+    have_d = sorted({round(r.distance_m, 3) for r in recs})
+    have_u = sorted({r.user for r in [*recs, *daily]})
+    want_d = None if distances is None else [round(float(d), 3) for d in distances]
+    if want_d is not None and (bad := [d for d in want_d if d not in have_d]):
+        raise MHomeGesError(f"{root}: no distance folder for {', '.join(f'{d:g}m' for d in bad)}; it has "
+                            f"{', '.join(f'{d:g}m' for d in have_d)}")
+    want_u = None if users is None else set(_user_ids(users))
+    if want_u is not None and (bad := sorted(want_u - set(have_u))):
+        raise MHomeGesError(f"{root}: no recordings of {', '.join('U' + u for u in bad)}; it has "
+                            f"{', '.join('U' + u for u in have_u)}")
+    want_g = None if gestures is None else set(gestures)
+    if want_g is not None and (bad := want_g - set(GESTURES)):
+        raise ValueError(f"gestures: {sorted(bad)} are not mHomeGes gestures {list(GESTURES)}")
+    out = [r for r in recs if _matches(round(r.distance_m, 3), want_d) and _matches(r.user, want_u)
+           and _matches(r.gesture, want_g)]
+    out += [r for r in daily if _matches(r.user, want_u)]
+    if not out:
+        raise MHomeGesError(f"{root}: no recordings for distances={want_d} users={want_u} gestures={want_g}")
+    return out
+
+
+def check_out_path(out_path: str | Path, overwrite: bool = False) -> Path:
+    """``out_path`` as a dataset file to write: its folder exists, it is no folder, and it exists only
+    when ``overwrite``; otherwise a one-line ValueError."""
+    out_path = Path(out_path)
+    if out_path.is_dir():
+        raise ValueError(f"{out_path}: is a folder, not a dataset file (.h5)")
+    if not out_path.parent.is_dir():
+        raise ValueError(f"{out_path}: its folder {out_path.parent} does not exist")
+    if out_path.exists() and not overwrite:
+        raise ValueError(f"{out_path}: exists; --force (overwrite=True) replaces it")
+    return out_path
+
+
+def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] | None = None,
+            users: Iterable[str] | None = None, gestures: Iterable[str] | None = None, reject: bool = True,
+            gap_frames: int = 10, min_frames: int = 5, drop_trailing: bool = True, progress: bool = True,
+            overwrite: bool = True) -> Path:
+    """Write the selected recordings as a WaveMan HDF5 dataset (readable by ``open_dataset``).
+
+    The output path and the selection (:func:`select_recordings`) are checked before any recording
+    is read; the file is written atomically (``waveman.io.dataset``), so an interrupted conversion
+    leaves no file under ``out_path``. The radar is the ``iwr1443`` preset; frame times are the
+    recordings' (``frame_index * FRAME_PERIOD_S``).
+
+    Parameters
+    ----------
+    root, distances, users, gestures, reject
+        What to convert (:func:`select_recordings`); ``reject`` adds the segments of
+        ``dailyRandom/`` as reject motions (``kind="reject"``, label ``"none"``, position
+        ``"dailyRandom"``, distance and angles NaN).
+    out_path
+        The ``.h5`` file to write.
+    gap_frames, min_frames, drop_trailing
+        Segmentation, as in :func:`recording_samples` (each file's last segment is left out by default).
+    progress
+        Draw a progress bar over the files.
+    overwrite
+        Replace an existing ``out_path``; otherwise it is an error.
+    """
+    out_path = check_out_path(out_path, overwrite)
+    recs = select_recordings(root, distances=distances, users=users, gestures=gestures, reject=reject)
+    samples: list[Sample] = []
+    for rec in bar(recs, progress, desc="mHomeGes", unit="file"):
+        samples.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames,
+                                         drop_trailing=drop_trailing))
+    if not samples:
+        raise MHomeGesError(f"{root}: the {len(recs)} selected recordings hold no segment of >= {min_frames} frames"
+                            + (" besides their last one, which is left out" if drop_trailing else ""))
     return write_dataset(out_path, samples, radar_config=RadarConfig.preset("iwr1443").to_dict(),
-                         attrs={"source": "mHomeGes", "root": str(root), "gestures": list(GESTURES)})
+                         attrs={"source": "mHomeGes", "root": str(root), "gestures": list(GESTURES),
+                                "frame_period_s": FRAME_PERIOD_S, "drop_trailing": bool(drop_trailing),
+                                "gap_frames": int(gap_frames), "min_frames": int(min_frames)})
