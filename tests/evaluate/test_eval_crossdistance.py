@@ -110,6 +110,9 @@ def test_results_schema_groups_and_saved_predictions(folder, tmp_path):
     assert "ours+baseline (late fusion)" in md and "recipe `plain`" in md
     text = docs.read_text()
     assert "<!-- section:cross_distance_plain_train_distances-1.2_test_distances-3_holdout_users-810 -->" in text
+    # the docs name the recordings' folder, not where it lies on this machine
+    assert str(folder) not in text and f"PATH/{Path(folder).name}" in text
+    assert str(folder) in md  # the run's own report keeps the real path
     # the resolved config is saved beside the results and reads back to the same run
     resolved = _cfg(folder, out, docs=str(docs)).resolved()
     assert load(CrossDistanceConfig, out / "config.toml") == resolved
@@ -166,10 +169,13 @@ def test_fields_that_do_not_fit_the_recipe_are_rejected():
 def test_the_recipe_fills_the_unset_fields_and_names_the_section():
     c = CrossDistanceConfig(data="d", out="o", recipe="cotrain").resolved()
     assert (c.methods, c.aligned_channels, c.training, c.augment_keep, c.adapt, c.self_train_keep,
-            c.self_train_epochs, c.propagate) == (("alignment", "baseline"), ("DT", "XT", "YT", "ZT", "ST"),
+            c.self_train_epochs, c.propagate) == (("baseline", "alignment"), ("DT", "XT", "YT", "ZT", "ST"),
                                                    "augmented", (0.1, 1.0), "co-pooled", 0.8, 8, 5)
     assert c.test_data == "d" and c.holdout_users == ("813", "816")
     assert CrossDistanceConfig(data="d", out="o", recipe="cotrain").section() == "cross_distance_cotrain"
+    # the same methods in another order are the same run (the teacher always trains first)
+    assert CrossDistanceConfig(data="d", out="o", recipe="cotrain", methods=("baseline", "alignment")).section() \
+        == "cross_distance_cotrain"
     assert CrossDistanceConfig(data="d", out="o").section() == "cross_distance_plain"
     # a field that differs from the recipe names itself; setting a recipe's own value does not
     assert CrossDistanceConfig(data="d", out="o", recipe="cotrain", propagate=5).section() == "cross_distance_cotrain"

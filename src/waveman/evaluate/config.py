@@ -188,9 +188,12 @@ class CrossDistanceConfig:
         r = RECIPES[self.recipe]
         c = replace(self, test_data=self.test_data or self.data,
                     **{k: r[k] if getattr(self, k) is None else getattr(self, k) for k in RECIPE_FIELDS})
-        if c.adapt == "co-pooled" and ("baseline" not in c.methods or not any(method(m).aligned for m in c.methods)):
-            raise ConfigError("adapt='co-pooled' co-trains the aligned methods with the raw pipeline: methods need "
-                              f"'baseline' and an aligned method, got {list(c.methods)}")
+        if c.adapt == "co-pooled":
+            if "baseline" not in c.methods or not any(method(m).aligned for m in c.methods):
+                raise ConfigError("adapt='co-pooled' co-trains the aligned methods with the raw pipeline: methods "
+                                  f"need 'baseline' and an aligned method, got {list(c.methods)}")
+            # the teacher's answers come first: its jobs run before the co-trained ones
+            c = replace(c, methods=("baseline", *[m for m in c.methods if m != "baseline"]))
         if c.adapt not in SELF_TRAINING_MODES and (c.self_train_keep is not None or c.self_train_epochs is not None):
             raise ConfigError(f"self_train_keep / self_train_epochs go with adapt {' | '.join(SELF_TRAINING_MODES)}, "
                               f"not {c.adapt!r}")

@@ -40,8 +40,6 @@ def cross_distance(cfg: CrossDistanceConfig, command: str = "", progress: bool =
     for m in cfg.methods:
         mhomeges_spec(m, cfg.aligned_channels)  # a bad channel list fails here (ConfigError)
         train_options(cfg, m)
-    if cfg.adapt == "co-pooled":  # the teacher's answers come first
-        cfg = dataclasses.replace(cfg, methods=("baseline", *[m for m in cfg.methods if m != "baseline"]))
     labels, skipped = check_folders(cfg)  # before any featurising or training
     for w in skipped:
         log.warning("warning: %s", w)
