@@ -19,6 +19,9 @@ import time
 from pathlib import Path
 from typing import Iterator
 
+from .cli import build_dashboard, register
+from .server import make_server
+
 CHROMIUM = "/usr/bin/chromium"
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -67,9 +70,6 @@ def main(argv: list[str] | None = None) -> int:
     if why:
         print(f"screenshot: {why}", file=sys.stderr)
         return 2
-    from .cli import build_dashboard, register
-    from .server import make_server
-
     parser = argparse.ArgumentParser(prog="waveman")
     register(parser.add_subparsers())
     args = parser.parse_args(["dashboard", *rest])

@@ -23,6 +23,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..features.align import align
 from ..io.dataset import DatasetError, Sample, append_samples, open_dataset
 from ..labels import GESTURES, NONE, REJECT_MOTIONS
 from ..radar.pointcloud import PointCloud
@@ -104,11 +105,7 @@ def parse_gestures(text: str) -> tuple[str, ...]:
 
 def measured_user(frames: Sequence[PointCloud]) -> dict | None:
     """The user position estimated from the repetition: the alignment's estimate (Section III-B),
-    the points' centroid where waveman.features is absent or the alignment found nobody."""
-    try:
-        from ..features.align import align
-    except ImportError:
-        return centroid_user(frames)
+    the points' centroid where the alignment found nobody."""
     try:
         aligned = align(list(frames))
     except ValueError:

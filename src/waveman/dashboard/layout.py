@@ -10,12 +10,11 @@ import math
 from typing import Any
 
 from ..radar.config import RadarConfig
+from ..scene.scenario import PAPER_POSITIONS
 
 
 def protocol_positions() -> dict[str, tuple[float, float, str]]:
     """name -> (distance_m, azimuth_deg, posture) of P1-P6."""
-    from ..scene.scenario import PAPER_POSITIONS
-
     return {name: (float(d), float(az), str(posture)) for name, d, az, posture in PAPER_POSITIONS}
 
 

@@ -20,6 +20,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..features.align import AlignConfig, align
+from ..features.spectrogram import FeatureConfig, spectrograms
 from ..radar.pointcloud import PointCloud
 from ..runtime.serve import Decision
 
@@ -133,9 +135,6 @@ class FeatureView:
     @classmethod
     def for_pipeline(cls, pipeline: Any = None) -> "FeatureView":
         """The pipeline's own feature and alignment settings (``pipeline.spec``), else the defaults."""
-        from ..features.align import AlignConfig, align
-        from ..features.spectrogram import FeatureConfig, spectrograms
-
         spec = getattr(pipeline, "spec", None)
         fc = getattr(spec, "features", None)
         ac = getattr(spec, "align", None)

@@ -36,6 +36,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.websockets import WebSocketDisconnect
 
 from ..radar.config import RadarConfig
+from ..runtime.serve import Heartbeat
 from .collect import CollectionPlan, CollectionSession, check_output
 from .hub import ClientSlot, Hub
 from .layout import room_layout
@@ -176,8 +177,6 @@ class Dashboard:
                                        range_doppler=RangeDopplerMap(self.range_doppler), outputs=self.outputs)
         listeners = [self.processor.push, self._on_frame_record]
         if self.sender is not None:
-            from ..runtime.serve import Heartbeat
-
             self.heartbeat = Heartbeat(self.sender, lock=lock).start()
             listeners.append(lambda frame: self.heartbeat.progress())
         source = self.source_factory()

@@ -22,6 +22,7 @@ interrupted writer never leaves a half-written dataset under the final name.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
@@ -202,8 +203,6 @@ class Dataset:
         return np.flatnonzero(mask)
 
     def sha256(self) -> str:
-        import hashlib
-
         h = hashlib.sha256()
         with self.path.open("rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):

@@ -17,6 +17,7 @@ from typing import Any, Iterator
 
 from ..radar.pointcloud import PointCloud
 from ..ros2 import messages as m
+from ..ros2.record import typestore
 
 #: Topics that are WaveMan's own outputs: known, not replayed, not reported as unknown.
 OUTPUT_TOPICS = (m.GESTURE, m.USER, m.SEGMENT)
@@ -66,8 +67,6 @@ def read_mcap(spec: str, path: Path, *, log=None):
     yields (PointCloud, ground truth or None) in recorded order, what
     :class:`waveman.io.sources.FrameSource` replays. ``log`` (stderr by default) gets one JSON line
     naming the skipped topics, and one at the end counting the messages that could not be decoded."""
-    from ..ros2.record import typestore
-
     log = log if log is not None else sys.stderr
     ts = typestore()
     with path.open("rb") as fh:

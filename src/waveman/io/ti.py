@@ -30,6 +30,7 @@ from typing import Iterable, Iterator, Sequence
 import numpy as np
 
 from ..radar.config import SPEED_OF_LIGHT
+from ..radar.pointcloud import PointCloud
 from .ti_cfg import check_cfg
 
 #: The demo CLI's prompt, printed (without a newline) before each command it reads.
@@ -126,8 +127,6 @@ class TIFrame:
         amplitude: linear ``10^(snr/20)`` when TLV 7 is present, else SDK 2's peakVal, else 1;
         snr: TLV 7's dB value, else 0.
         """
-        from ..radar.pointcloud import PointCloud
-
         p = self.points
         if self.snr is not None:
             amplitude = np.power(10.0, self.snr.astype(np.float64) / 20.0)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from . import messages as m
 from .options import check_record
 
@@ -85,8 +87,6 @@ class McapRecorder:
 
     def frame(self, frame, truth=None) -> None:
         """Record one frame (and its ground truth, when the source knows it)."""
-        import numpy as np
-
         c = m.cloud_fields(frame)
         fields = [self._PointField(name=n, offset=o, datatype=d, count=k) for n, o, d, k in c.point_fields]
         msg = self._Cloud(header=self._header(c.sec, c.nanosec), height=1, width=c.width, fields=fields,
