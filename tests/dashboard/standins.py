@@ -7,6 +7,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -96,3 +97,23 @@ class FixedPipeline:
         if len(frames) < 5:
             return Prediction("none", 0.0, {}, None, False, "too short")
         return Prediction(self.label, self.confidence, {self.label: self.confidence}, None, True, "")
+
+
+class LinkedSource(ScriptedSource):
+    """A stand-in that reports its own link, as the TI sources do (its fields are the test's to change)."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.link = SimpleNamespace(up=True, lost_frames=0, reconnects=0, error=None)
+
+
+class RobotStatePoll:
+    """A robot's state poll that answers an idle robot until ``ok`` is set False, then is refused."""
+
+    def __init__(self):
+        self.ok = True
+
+    def __call__(self) -> dict:
+        if not self.ok:
+            raise OSError("connection refused")
+        return {"event": "state", "x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0, "action": "idle", "moving": False}

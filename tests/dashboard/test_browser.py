@@ -7,7 +7,7 @@ import pytest
 from waveman.dashboard.browser import chromium_missing, open_browser
 
 from .harness import running, sim_robot_bridge, standin_dashboard
-from .standins import FixedPipeline, ScriptedSource
+from .standins import FixedPipeline, LinkedSource, RobotStatePoll, ScriptedSource
 
 pytestmark = pytest.mark.skipif(chromium_missing() is not None, reason=f"no browser: {chromium_missing()}")
 
@@ -370,19 +370,8 @@ def test_point_views_draw_the_last_frames_fading(browser, tmp_path, trail_frames
 
 
 def test_link_badges_show_the_radar_and_robot_links_and_turn_down(browser, tmp_path):
-    from types import SimpleNamespace
-
-    class LinkedSource(ScriptedSource):
-        link = SimpleNamespace(up=True, lost_frames=0, reconnects=0, error=None)
-
     src = LinkedSource(events=[])
-    answers = {"ok": True}
-
-    def robot_state():
-        if not answers["ok"]:
-            raise OSError("connection refused")
-        return {"event": "state", "x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0, "action": "idle", "moving": False}
-
+    robot_state = RobotStatePoll()
     with running(standin_dashboard(source=src, tmp_path=tmp_path, robot_state=robot_state)) as (base, dash, errors):
         page, console = open_page(browser, base)
         page.wait_for_function("document.getElementById('link-robot').textContent.startsWith('robot: up')",
@@ -393,7 +382,7 @@ def test_link_badges_show_the_radar_and_robot_links_and_turn_down(browser, tmp_p
         assert 0.0 <= age_s < 0.6
         src.link.up, src.link.lost_frames, src.link.reconnects = False, 7, 1
         src.link.error = "serial port closed"
-        answers["ok"] = False
+        robot_state.ok = False
         page.wait_for_function("document.getElementById('link-radar').textContent.startsWith('radar: down')",
                                timeout=2000)
         assert page.inner_text("#link-radar") == "radar: down (lost 7 frames, 1 reconnect) \u00b7 serial port closed"

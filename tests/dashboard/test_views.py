@@ -4,7 +4,6 @@ axes in the layout, the range-Doppler map in the frame messages, the link states
 import base64
 import json
 import time
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ import pytest
 from waveman.dashboard.rangedoppler import RangeDopplerConfig
 
 from .harness import running, standin_dashboard
-from .standins import ScriptedSource
+from .standins import LinkedSource, RobotStatePoll, ScriptedSource
 from .test_server import get_json, receive_until
 
 websockets_sync = pytest.importorskip("websockets.sync.client")
@@ -41,14 +40,6 @@ def test_layout_carries_the_trail_and_the_range_doppler_axes_and_frames_carry_th
         assert not errors.records, errors.messages()
 
 
-class LinkedSource(ScriptedSource):
-    """A stand-in that reports its own link, as the TI sources do."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self.link = SimpleNamespace(up=True, lost_frames=0, reconnects=0, error=None)
-
-
 def next_link(ws, predicate, timeout_s=3.0):
     m, _ = receive_until(ws, lambda m: m["type"] == "link" and predicate(m), timeout_s)
     return m
@@ -56,13 +47,7 @@ def next_link(ws, predicate, timeout_s=3.0):
 
 def test_link_messages_follow_the_sources_report_and_the_robot_polls(tmp_path):
     src = LinkedSource(events=[])
-    answers = {"ok": True}
-
-    def robot_state():
-        if not answers["ok"]:
-            raise OSError("connection refused")
-        return {"event": "state", "x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0, "action": "idle", "moving": False}
-
+    robot_state = RobotStatePoll()
     with running(standin_dashboard(source=src, tmp_path=tmp_path, robot_state=robot_state)) as (base, dash, errors):
         with websockets_sync.connect(f"ws://{base}/ws") as ws:
             m = next_link(ws, lambda m: m["radar"]["frames"] > 0 and m["robot"]["polls"] > 0)
@@ -70,7 +55,7 @@ def test_link_messages_follow_the_sources_report_and_the_robot_polls(tmp_path):
             assert m["robot"]["state"] == "up" and m["robot"]["age_s"] < 0.5
             src.link.up, src.link.lost_frames, src.link.reconnects = False, 7, 1
             src.link.error = "serial port closed"
-            answers["ok"] = False
+            robot_state.ok = False
             t0 = time.monotonic()
             m = next_link(ws, lambda m: m["radar"]["state"] == "down" and m["robot"]["state"] == "down")
             assert time.monotonic() - t0 < 1.0  # a link message every 0.25 s, a robot poll every 0.25 s

@@ -9,29 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from tests.ros2.standin import LanePipeline, tiny_dataset
+from tests.ros2.standin import serve_printing, tiny_dataset
 from waveman.io.sources import open_source
 from waveman.ros2 import messages as m
 
 pytest.importorskip("rosbags")
 pytest.importorskip("mcap")
-
-
-def _serve(monkeypatch, capsys, argv):
-    import socket
-
-    import waveman.runtime.cli as rcli
-    from waveman.cli import main
-
-    monkeypatch.setattr(rcli, "load_pipeline", lambda model, threads=1, backend="onnx": LanePipeline())
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink.bind(("127.0.0.1", 0))
-    try:
-        rc = main(["serve", "--udp", f"127.0.0.1:{sink.getsockname()[1]}", "--insecure", "--fast", "--print", *argv])
-    finally:
-        sink.close()
-    out = capsys.readouterr()
-    return rc, [json.loads(line) for line in out.out.splitlines()], out.err
 
 
 def _frames(spec):
@@ -43,7 +26,7 @@ def _frames(spec):
 def recording(tmp_path, monkeypatch, capsys):
     data = tiny_dataset(tmp_path / "r.h5")
     rec = tmp_path / "run.mcap"
-    rc, printed, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(rec)])
+    rc, printed, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(rec)])
     assert rc == 0
     return data, rec, printed, err
 
@@ -95,7 +78,7 @@ def test_mcap_source_replays_frame_for_frame_with_truth(recording, monkeypatch, 
         np.testing.assert_allclose(b.range, a.range, atol=1e-5)  # derived again from x, y, z
         assert tb == ta
     # and serving the recording decides as serving its source did
-    rc, again, _ = _serve(monkeypatch, capsys, ["--source", f"mcap:{rec}"])
+    rc, again, _ = serve_printing(monkeypatch, capsys, ["--source", f"mcap:{rec}"])
     assert rc == 0
     assert [(d["label"], d["sent"], d["truth"]) for d in again] == [(d["label"], d["sent"], d["truth"]) for d in printed]
 
@@ -128,16 +111,16 @@ def test_unknown_topics_are_skipped_and_said(tmp_path):
 def test_bad_recordings_get_one_line_errors(tmp_path, monkeypatch, capsys):
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"this is not an mcap file" * 10)
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"mcap:{garbage}"])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"mcap:{garbage}"])
     assert rc == 2 and "waveman serve: error: source mcap:" in err and "not a readable MCAP" in err
     assert "Traceback" not in err
     from waveman.ros2.record import McapRecorder
 
     empty = tmp_path / "empty.mcap"
     McapRecorder(empty, 0.05).close()
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"mcap:{empty}"])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"mcap:{empty}"])
     assert rc == 2 and "no /waveman/points topic" in err
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"mcap:{tmp_path / 'missing.mcap'}"])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"mcap:{tmp_path / 'missing.mcap'}"])
     assert rc == 2 and "no such file" in err
 
 
@@ -145,7 +128,7 @@ def test_record_never_overwrites(tmp_path, monkeypatch, capsys):
     data = tiny_dataset(tmp_path / "r.h5")
     keep = tmp_path / "keep.mcap"
     keep.write_bytes(b"precious")
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(keep)])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(keep)])
     assert rc == 2 and "file exists" in err and keep.read_bytes() == b"precious"
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(tmp_path / "x.bag")])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--record", str(tmp_path / "x.bag")])
     assert rc == 2 and "expected a .mcap file name" in err

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import socket
 from dataclasses import dataclass
 
 import numpy as np
 
+import waveman.runtime.cli as rcli
+from waveman.cli import main
 from waveman.io.dataset import Sample, write_dataset
 from waveman.labels import GESTURES
 from waveman.radar.pointcloud import PointCloud
@@ -56,3 +60,17 @@ def tiny_dataset(path, labels=("push", "wave", "swipe_right"), n_frames=20, seed
                                               snr=rng.uniform(5, 20, m)))
         samples.append(Sample(frames, {"gesture": g, "label": g}))
     return write_dataset(path, samples, radar_config={"frame_period_s": 0.05})
+
+
+def serve_printing(monkeypatch, capsys, argv: list[str]) -> tuple[int, list[dict], str]:
+    """``waveman serve ... --fast --print`` with :class:`LanePipeline` as the model and a local socket
+    absorbing the UDP commands: (exit status, the printed JSON lines, stderr)."""
+    monkeypatch.setattr(rcli, "load_pipeline", lambda model, threads=1, backend="onnx": LanePipeline())
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    try:
+        rc = main(["serve", "--udp", f"127.0.0.1:{sink.getsockname()[1]}", "--insecure", "--fast", "--print", *argv])
+    finally:
+        sink.close()
+    out = capsys.readouterr()
+    return rc, [json.loads(line) for line in out.out.splitlines()], out.err

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -12,28 +11,13 @@ import numpy as np
 import pytest
 
 from tests.ros2.loopback import dds_domain  # noqa: F401 (fixture)
-from tests.ros2.standin import LanePipeline, tiny_dataset
+from tests.ros2.standin import serve_printing, tiny_dataset
 from waveman.ros2 import messages as m
 from waveman.ros2.dds import check_domain_id
 
 pytest.importorskip("cyclonedds")
 pytest.importorskip("rosbags")
 SUBSCRIBER = Path(__file__).with_name("subscriber.py")
-
-
-def _serve(monkeypatch, capsys, argv):
-    import waveman.runtime.cli as rcli
-    from waveman.cli import main
-
-    monkeypatch.setattr(rcli, "load_pipeline", lambda model, threads=1, backend="onnx": LanePipeline())
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # absorbs the UDP commands
-    sink.bind(("127.0.0.1", 0))
-    try:
-        rc = main(["serve", "--udp", f"127.0.0.1:{sink.getsockname()[1]}", "--insecure", "--fast", "--print", *argv])
-    finally:
-        sink.close()
-    out = capsys.readouterr()
-    return rc, [json.loads(line) for line in out.out.splitlines()], out.err
 
 
 def test_points_and_gestures_reach_a_ros2_subscriber_in_another_process(tmp_path, monkeypatch, capsys, dds_domain):
@@ -45,7 +29,7 @@ def test_points_and_gestures_reach_a_ros2_subscriber_in_another_process(tmp_path
                            stdout=subprocess.PIPE, text=True)
     try:
         assert sub.stdout.readline().strip() == "ready"
-        rc, printed, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2", "--ros2-domain",
+        rc, printed, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2", "--ros2-domain",
                                                         str(dds_domain), "--ros2-wait-s", "10"])
         sub.wait(timeout=30)
     finally:
@@ -112,8 +96,8 @@ def test_domain_id_out_of_range_is_a_one_line_error(monkeypatch, capsys, tmp_pat
         with pytest.raises(ValueError):
             check_domain_id(bad)
     data = tiny_dataset(tmp_path / "r.h5")
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2", "--ros2-domain", "233"])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2", "--ros2-domain", "233"])
     assert rc == 2 and "waveman serve: error: --ros2-domain 233: out of range" in err and "Traceback" not in err
     monkeypatch.setenv("ROS_DOMAIN_ID", "400")
-    rc, _, err = _serve(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2"])
+    rc, _, err = serve_printing(monkeypatch, capsys, ["--source", f"replay:{data}", "--ros2"])
     assert rc == 2 and "ROS_DOMAIN_ID 400: out of range" in err
