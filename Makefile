@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: demo test venv bench model browser clean bridge cpu-venv
+.PHONY: demo test venv bench model model-mhomeges browser clean bridge cpu-venv
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -41,6 +41,20 @@ model: $(STAMP)
 	test -f data/paper.h5 || OMP_NUM_THREADS=1 $(BIN)/waveman simulate --preset paper --out data/paper.h5 --workers 2 --seed 0
 	OMP_NUM_THREADS=1 $(BIN)/waveman train --data data/paper.h5 --train-positions P1,P2,P3,P4,P5,P6 --method ours \
 		--seed 0 --threads 1 --cache-dir runs/.features --out runs/default --publish src/waveman/assets/default.wvm
+
+# The second bundled model (src/waveman/assets/mhomeges.wvm): the ten mHomeGes gestures for the TI IWR1443,
+# trained on its calibrated twin and on real recordings at 1.2-1.65 m (the adopted real-data recipe; serve it
+# with --adapt online). MHOMEGES is the recordings folder. The participants trained on leave out the
+# cross-distance protocol's held-out ones (U813, U816, U820, U821) and two daily-motion-only ones (U826, U827),
+# on whom the bundle is scored. About 30 minutes on 2 cores.
+MHOMEGES_TRAIN_USERS := 804,805,806,807,808,809,810,811,812,814,818,819,822,825
+model-mhomeges: $(STAMP)
+	@test -n "$(MHOMEGES)" || { echo "make model-mhomeges: give the recordings folder, MHOMEGES=PATH/mhomeges"; exit 2; }
+	test -f data/twin.h5 || OMP_NUM_THREADS=1 $(BIN)/waveman simulate --preset mhomeges-twin --out data/twin.h5 --workers 2 --seed 0
+	test -f data/mhomeges-near.h5 || $(BIN)/waveman import mhomeges $(MHOMEGES) --out data/mhomeges-near.h5 \
+		--distances 1.2,1.35,1.5,1.65 --users $(MHOMEGES_TRAIN_USERS)
+	OMP_NUM_THREADS=1 $(BIN)/waveman train --data data/twin.h5 --data data/mhomeges-near.h5 --recipe real --seed 0 \
+		--threads 1 --cache-dir runs/.features --out runs/mhomeges --publish src/waveman/assets/mhomeges.wvm
 
 # The robot bridge as one file that Python 3.8+ runs with nothing installed (copy it to the robot).
 BRIDGE ?= dist/waveman-robot.pyz

@@ -101,6 +101,11 @@ CASES = [
     ("serve --source replay:@tiny.h5 --key-file @missing.key", "missing.key"),
     ("serve --source replay:@tiny.h5 --key-file @dir", "dir"),
     ("serve --source replay:@tiny.h5 --udp nonsense --insecure", "HOST:PORT"),
+    ("serve --source replay:@tiny.h5 --insecure --fast --adapt online", "reads absolute inputs"),
+    # enroll
+    ("enroll --model @bundle.wvm --data @missing.h5 --out @x.wvm", "missing.h5"),
+    ("enroll --model @bundle.wvm --data @tiny.h5 --out @dir", "is a folder"),
+    ("serve --source replay:@tiny.h5 --insecure --fast --model nobundle", "nobundle"),
     ("serve --source replay:@tiny.h5 --segment @unknown_key.toml --insecure", "nonsense_key"),
     ("serve --source replay:@tiny.h5 --segment @segment_wrong_type.toml --insecure", "min_length_s"),
     ("serve --source replay:@tiny.h5 --segment @not_toml.toml --insecure", "not valid TOML"),

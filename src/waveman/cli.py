@@ -26,6 +26,7 @@ from .runtime import cli as runtime_cli
 from .scene import calibration_cli
 from .scene import cli as scene_cli
 from .train import cli as train_cli
+from .train import enroll_cli
 
 #: Stage modules, in pipeline order; each adds its subcommands.
 STAGES: tuple[ModuleType, ...] = (
@@ -35,6 +36,7 @@ STAGES: tuple[ModuleType, ...] = (
     import_cli,       # import mhomeges
     features_cli,     # features
     train_cli,        # train, export
+    enroll_cli,       # enroll
     evaluate_cli,     # evaluate
     runtime_cli,      # serve, demo
     robot_cli,        # robot

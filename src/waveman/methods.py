@@ -159,10 +159,15 @@ def mhomeges_spec(name: str, aligned_channels: Sequence[str] = IWR1443_CHANNELS,
     return replace(base, align=al, features=f)
 
 
-def radar_spec(name: str, radar: str | None, align_method: str | None = None) -> FeatureSpec:
+def radar_spec(name: str, radar: str | None, align_method: str | None = None,
+               channels: Sequence[str] | None = None) -> FeatureSpec:
     """The FeatureSpec of method ``name`` for clouds of the radar preset ``radar``: the IWR1443's
-    (:func:`mhomeges_spec`, its aligned channels :data:`IWR1443_CHANNELS`) or the method's own
-    (:meth:`Method.spec`, the paper's radar) for any other."""
+    (:func:`mhomeges_spec`, its aligned channels ``channels``, default :data:`IWR1443_CHANNELS`) or
+    the method's own (:meth:`Method.spec`, the paper's radar) for any other, with ``channels`` if given."""
     if radar == "iwr1443":
-        return mhomeges_spec(name, align_method=align_method)
-    return method(name).spec(align_method)
+        return mhomeges_spec(name, channels or IWR1443_CHANNELS, align_method=align_method)
+    spec = method(name).spec(align_method)
+    if channels:
+        spec = replace(spec, features=replace(spec.features, channels=tuple(channels),
+                                              snr_reference="session" if "ST" in channels else "none"))
+    return spec

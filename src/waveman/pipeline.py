@@ -13,6 +13,13 @@ read back with ``torch.load(weights_only=True)``, so loading never runs arbitrar
     enhancer_kwargs_json ("null" without enhancer); enhancer_state
     confidence_threshold
     metadata_json     training metadata: data hash, seed, git revision, metrics, configs
+    session_prior_state (optional) a model trained on session-referenced inputs (``train.adapt="online"``):
+                      ``mean_input`` (C, H, T), the mean referenced training input, and ``snr_histogram`` (H,)
+                      with an ST channel, the mean raw SNR histogram, and ``class_means`` (K, C, H, T), the
+                      class templates (:class:`~waveman.features.session.RunningSession`)
+    calibration_state (optional) a personal recalibration of the answers (``waveman enroll``): ``weight`` (K, K)
+                      and ``bias`` (K,), p' = softmax(weight @ log p + bias), and for an adaptive bundle
+                      ``session_mean`` (C, H, T), the person's session mean; calibration_json says whose
 
 ``Pipeline.predict(frames)`` never raises for bad instances: too few frames, no points or an
 unusable alignment give ``Prediction(label="none", usable=False, reason=...)``.
@@ -36,7 +43,8 @@ import onnxruntime as ort
 import torch
 
 from . import __version__
-from .features.featurize import featurize
+from .features.featurize import Featurized, featurize
+from .features.session import RunningSession
 from .features.spec import FeatureSpec
 from .io.bundle_info import FORMAT, BundleError, load_raw
 from .labels import NONE
@@ -46,7 +54,10 @@ from .models.registry import create
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-DEFAULT_BUNDLE = "default.wvm"
+#: The arrays of a personal recalibration (``waveman enroll``; the rest of it is JSON).
+CALIBRATION_ARRAYS = ("weight", "bias", "session_mean")
+#: The bundles shipped in ``waveman/assets`` (``--model NAME``) and the command that makes each.
+BUNDLED = {"default": "make model", "mhomeges": "make model-mhomeges MHOMEGES=PATH"}
 
 
 @dataclass
@@ -94,12 +105,44 @@ class Pipeline:
     def __init__(self, spec, model, classes: Sequence[str], enhancer=None, *, model_name: str = "gesturenet",
                  model_kwargs: dict | None = None, enhancer_kwargs: dict | None = None,
                  confidence_threshold: float = 0.0, metadata: dict | None = None, backend: str = "torch",
-                 num_threads: int | None = None, onnx_path: str | Path | None = None):
+                 num_threads: int | None = None, onnx_path: str | Path | None = None,
+                 session_prior: dict[str, np.ndarray] | None = None,
+                 calibration: dict[str, Any] | None = None):
         if backend not in ("torch", "onnx"):
             raise ValueError(f"backend: {backend!r} is not one of ['torch', 'onnx']")
-        if spec.kind == "spectrum" and spec.features.snr_reference != "none":
+        st = spec.kind == "spectrum" and spec.features.snr_reference != "none"
+        if st and session_prior is None:
             raise ValueError(f"features.snr_reference={spec.features.snr_reference!r}: the model expects SNR "
-                             "referenced to a whole session, which the runtime pipeline does not keep")
+                             "referenced to its session; the bundle holds no session statistics to start from")
+        if session_prior is not None and enhancer is not None:
+            raise ValueError("a model of session-referenced inputs goes without the enhancer")
+        #: The training statistics a session starts from (None: a model of absolute inputs).
+        self.session_prior = None
+        if session_prior is not None:
+            mean = np.asarray(session_prior["mean_input"], np.float32)
+            hist = session_prior.get("snr_histogram")
+            if mean.shape != tuple(spec.shape) or (st and (hist is None or np.shape(hist) != (spec.shape[1],))):
+                raise ValueError(f"session prior: mean input {mean.shape} / SNR histogram "
+                                 f"{None if hist is None else np.shape(hist)} do not fit the input {spec.shape}")
+            cm = session_prior.get("class_means")
+            if cm is not None and np.shape(cm) != (len(classes), *spec.shape):
+                raise ValueError(f"session prior: class means of shape {np.shape(cm)}, expected "
+                                 f"({len(classes)}, {', '.join(map(str, spec.shape))})")
+            self.session_prior = {"mean_input": mean,
+                                  "snr_histogram": np.asarray(hist, np.float64) if st else None,
+                                  "class_means": None if cm is None else np.asarray(cm, np.float32)}
+        self.calibration = None
+        if calibration is not None:
+            w, b = np.asarray(calibration["weight"], np.float64), np.asarray(calibration["bias"], np.float64)
+            k = len(classes)
+            if w.shape != (k, k) or b.shape != (k,):
+                raise ValueError(f"calibration: weight {w.shape} and bias {b.shape}, expected ({k}, {k}) and ({k},)")
+            self.calibration = {**calibration, "weight": w, "bias": b}
+            if calibration.get("session_mean") is not None:
+                m = np.asarray(calibration["session_mean"], np.float32)
+                if m.shape != tuple(spec.shape):
+                    raise ValueError(f"calibration: session mean of shape {m.shape}, the input is {spec.shape}")
+                self.calibration["session_mean"] = m
         # inference runs on the CPU (edge hub); a GPU-trained model is moved here
         self.spec, self.model = spec, model.cpu().eval()
         self.enhancer = enhancer.cpu().eval() if enhancer is not None else None
@@ -147,16 +190,81 @@ class Pipeline:
             raise ValueError(f"the model was trained for {self.radar or 'a radar'} at {self.frame_period_s:g} s frames; "
                              f"the source gives {source_period_s:g} s frames; use a model trained for this radar")
 
+    @property
+    def adaptive(self) -> bool:
+        """Whether the model reads session-referenced inputs (``train.adapt="online"``): served with
+        ``--adapt online`` it answers with each session's statistics, otherwise with the training set's."""
+        return self.session_prior is not None
+
+    def new_session(self, prior_rows: float, capacity: int) -> RunningSession:
+        """Empty running statistics of one session, starting from the training set's (adaptive bundles)."""
+        if self.session_prior is None:
+            raise ValueError("this bundle's model reads absolute inputs; it has no session statistics to adapt")
+        st = self.spec.features.channels.index("ST") if self.session_prior["snr_histogram"] is not None else None
+        return RunningSession(self.session_prior["mean_input"], self.session_prior["snr_histogram"], st,
+                              prior_rows, capacity, self.session_prior["class_means"])
+
     # -- inference ------------------------------------------------------------------------------
-    def probabilities(self, x: np.ndarray) -> np.ndarray:
-        """(N, K) class probabilities of model inputs ``x`` (N, *spec.shape)."""
+    def probabilities(self, x: np.ndarray, model=None, calibrate: bool = True) -> np.ndarray:
+        """(N, K) class probabilities of model inputs ``x`` (N, *spec.shape), as prepared for the model
+        (an adaptive bundle's inputs referenced to their session). ``model``: another classifier of the
+        same shape (a session's AdaBN copy), run on torch, or :meth:`compile`'s runner of one.
+        ``calibrate``: through the bundle's personal recalibration, if it has one."""
         x = np.ascontiguousarray(x, dtype=np.float32)
-        if self._ort is not None:
-            return self._ort.run(None, {"input": x})[0]
-        if self.num_threads:
-            torch.set_num_threads(self.num_threads)
-        with torch.inference_mode():
-            return self._graph(torch.from_numpy(x)).numpy()
+        if model is not None and not isinstance(model, torch.nn.Module):  # a compiled runner
+            prob = model(x)
+        elif model is not None:
+            if self.num_threads:
+                torch.set_num_threads(self.num_threads)
+            with torch.inference_mode():
+                prob = torch.softmax(model(torch.from_numpy(x)), dim=1).numpy()
+        elif self._ort is not None:
+            prob = self._ort.run(None, {"input": x})[0]
+        else:
+            if self.num_threads:
+                torch.set_num_threads(self.num_threads)
+            with torch.inference_mode():
+                prob = self._graph(torch.from_numpy(x)).numpy()
+        return self.recalibrate(prob) if calibrate else prob
+
+    def compile(self, model: torch.nn.Module):
+        """A runner of classifier ``model`` (a session's AdaBN copy of this bundle's) for
+        :meth:`probabilities`: ``x -> softmax(model(x))`` on this pipeline's backend, onnxruntime
+        (exported here, some 100 ms: off the decision path) or torch."""
+        if self.backend != "onnx" or self.enhancer is not None:
+            return model
+        buf = io.BytesIO()
+        graph = _Graph.build(model, None)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the exporter's tracing chatter
+            torch.onnx.export(graph, (torch.zeros(1, *self.spec.shape),), buf, input_names=["input"],
+                              output_names=["prob"], dynamic_axes={"input": {0: "batch"}, "prob": {0: "batch"}},
+                              opset_version=17, dynamo=False)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(self.num_threads or 1)
+        opts.inter_op_num_threads = 1
+        session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+        session.run(None, {"input": np.zeros((1, *self.spec.shape), np.float32)})  # its first run allocates
+        return lambda x: session.run(None, {"input": x})[0]
+
+    def recalibrate(self, prob: np.ndarray) -> np.ndarray:
+        """``prob`` (N, K) through the bundle's personal recalibration, if it has one."""
+        if self.calibration is None:
+            return prob
+        z = np.log(np.clip(np.asarray(prob, np.float64), 1e-6, None)) @ self.calibration["weight"].T \
+            + self.calibration["bias"]
+        z = np.exp(z - z.max(axis=1, keepdims=True))
+        return (z / z.sum(axis=1, keepdims=True)).astype(np.float32)
+
+    def featurize(self, frames) -> Featurized:
+        """The model input of one instance, before any session reference."""
+        return featurize(frames, self.spec)
+
+    def answer(self, prob: np.ndarray, f: Featurized) -> Prediction:
+        """The :class:`Prediction` of probabilities ``prob`` (K,) of featurised instance ``f``."""
+        if not np.isfinite(prob).all():
+            return Prediction(NONE, 0.0, {}, f.user, False, "model output not finite")
+        return self._answer(prob, f)
 
     def _answer(self, prob: np.ndarray, f) -> Prediction:
         k = int(prob.argmax())
@@ -173,11 +281,16 @@ class Pipeline:
         return self.predict_batch([frames])[0]
 
     def predict_batch(self, instances: Sequence) -> list[Prediction]:
+        """Answers of instances one by one; an adaptive bundle answers each with the training set's
+        session statistics (no session adaptation: that is :mod:`waveman.runtime.adapt`)."""
         feats = [featurize(frames, self.spec) for frames in instances]
         ok = [i for i, f in enumerate(feats) if f.usable]
         out: list[Prediction | None] = [None] * len(feats)
         if ok:
-            prob = self.probabilities(np.stack([feats[i].x for i in ok]))
+            x = np.stack([feats[i].x for i in ok])
+            if self.session_prior is not None:
+                x = self.new_session(1.0, 1).prepare(x)
+            prob = self.probabilities(x)
             if not np.isfinite(prob).all():
                 bad = ~np.isfinite(prob).all(1)
                 for j in np.flatnonzero(bad):
@@ -236,15 +349,25 @@ class Pipeline:
                 "enhancer_kwargs_json": json.dumps(self.enhancer_kwargs),
                 "enhancer_state": self.enhancer.state_dict() if self.enhancer is not None else {},
                 "confidence_threshold": self.confidence_threshold,
-                "metadata_json": json.dumps(self.metadata, default=_json_default)}
+                "metadata_json": json.dumps(self.metadata, default=_json_default),
+                **({"session_prior_state": {k: torch.from_numpy(np.asarray(v)) for k, v in self.session_prior.items()
+                                            if v is not None}} if self.session_prior is not None else {}),
+                **({"calibration_state": {k: torch.from_numpy(np.asarray(self.calibration[k]))
+                                          for k in CALIBRATION_ARRAYS if self.calibration.get(k) is not None},
+                    "calibration_json": json.dumps({k: v for k, v in self.calibration.items()
+                                                    if k not in CALIBRATION_ARRAYS}, default=_json_default)}
+                   if self.calibration is not None else {})}
 
     def save(self, path: str | Path) -> Path:
         """Write the one-file bundle atomically."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp")
-        torch.save(self.to_bundle(), tmp)
-        os.replace(tmp, path)
+        try:
+            torch.save(self.to_bundle(), tmp)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
     @classmethod
@@ -271,19 +394,35 @@ class Pipeline:
                 enhancer = Enhancer(spec.shape[0], **ekw)
                 enhancer.load_state_dict(b["enhancer_state"])
             meta = json.loads(b["metadata_json"])
-        except (KeyError, TypeError, json.JSONDecodeError, RuntimeError) as exc:
+            prior = {k: v.numpy() for k, v in b["session_prior_state"].items()} if "session_prior_state" in b else None
+            calibration = None
+            if "calibration_state" in b:
+                calibration = {**json.loads(b["calibration_json"]),
+                               **{k: v.numpy() for k, v in b["calibration_state"].items()}}
+        except (KeyError, TypeError, AttributeError, json.JSONDecodeError, RuntimeError) as exc:
             raise BundleError(f"{path}: corrupt bundle ({type(exc).__name__}: {str(exc)[:200]})") from None
-        return cls(spec, model, classes, enhancer, model_name=b["model_name"], model_kwargs=mkw, enhancer_kwargs=ekw,
-                   confidence_threshold=float(b["confidence_threshold"]), metadata=meta, backend=backend,
-                   num_threads=num_threads, onnx_path=onnx_path)
+        try:
+            return cls(spec, model, classes, enhancer, model_name=b["model_name"], model_kwargs=mkw,
+                       enhancer_kwargs=ekw, confidence_threshold=float(b["confidence_threshold"]), metadata=meta,
+                       backend=backend, num_threads=num_threads, onnx_path=onnx_path, session_prior=prior,
+                       calibration=calibration)
+        except ValueError as exc:
+            raise BundleError(f"{path}: {exc}") from None
 
     @classmethod
     def default(cls, backend: str = "torch", num_threads: int | None = None) -> "Pipeline":
         """The bundle shipped in ``waveman/assets/default.wvm`` (made by ``make model``)."""
-        ref = resources.files("waveman") / "assets" / DEFAULT_BUNDLE
+        return cls.bundled("default", backend=backend, num_threads=num_threads)
+
+    @classmethod
+    def bundled(cls, name: str, backend: str = "torch", num_threads: int | None = None) -> "Pipeline":
+        """A bundle shipped in ``waveman/assets`` by name (:data:`BUNDLED`)."""
+        if name not in BUNDLED:
+            raise FileNotFoundError(f"{name}: no such bundle file, nor one of the bundled models {list(BUNDLED)}")
+        ref = resources.files("waveman") / "assets" / f"{name}.wvm"
         with resources.as_file(ref) as p:
             if not Path(p).is_file():
-                raise FileNotFoundError(f"no default model bundled at {p}; build it with `make model` "
+                raise FileNotFoundError(f"no {name} model bundled at {p}; build it with `{BUNDLED[name]}` "
                                         "or pass --model PATH")
             return cls.load(p, backend=backend, num_threads=num_threads)
 
@@ -303,12 +442,16 @@ def _json_default(v):
 
 
 def load_pipeline(model: str | Path | None, threads: int = 1, backend: str = "onnx") -> Pipeline:
-    """The model bundle ``model`` (default: the bundled one) for the runtime. ``onnx`` runs the same
+    """The model bundle ``model`` (a path, or the name of a bundled one, :data:`BUNDLED`; default:
+    the bundled default model) for the runtime. ``onnx`` runs the same
     graph through onnxruntime, several times faster per segment than torch on a CPU; if the export
     fails the torch backend is used and a warning says so."""
     def load(b: str) -> Pipeline:
-        return Pipeline.load(model, num_threads=threads, backend=b) if model else \
-            Pipeline.default(num_threads=threads, backend=b)
+        if not model:
+            return Pipeline.default(num_threads=threads, backend=b)
+        if str(model) in BUNDLED and not Path(model).exists():  # a bundled model by name
+            return Pipeline.bundled(str(model), num_threads=threads, backend=b)
+        return Pipeline.load(model, num_threads=threads, backend=b)
 
     if backend == "torch":
         return load("torch")

@@ -266,3 +266,45 @@ def test_bad_input_one_line_exit_2_before_streaming(synthetic, tmp_path, capsys,
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "waveman evaluate recordings: error:" in err and word in err, (argv, err)
     assert not (tmp_path / "o").exists()
+
+
+# -- per participant: enrolment and online adaptation ------------------------------------------------
+def test_enrolment_repetitions_are_not_scored(synthetic, tmp_path, monkeypatch):
+    _push_everything(monkeypatch)
+    taken = {}
+
+    def enrol(pipeline, instances, labels, *, user, min_reps):
+        taken.update(user=user, n=len(instances), labels=set(labels), k=min_reps)
+        return pipeline
+
+    monkeypatch.setattr(rs, "enroll_person", enrol)
+    res = evaluate_recording_streams(BUNDLE, synthetic, tmp_path / "o", progress=False, enroll=1)
+    assert taken == {"user": "U806", "n": 1, "labels": {"push"}, "k": 1}  # only push is recorded
+    assert res["n"] == len(REPS) - 1 and res["accuracy"] == 1.0  # the first repetition went to enrolment
+    assert res["enroll"]["participants"]["U806"] == {"enrolled": True, "repetitions": {"push": 1}}
+    assert res["false_commands"]["gesture_idle"] == 1  # the decision on the enrolment repetition is not false
+    verdicts = [r["verdict"] for r in _rows(tmp_path / "o" / "decisions.csv") if r["sent"] == "1"
+                and r["file"].endswith("_push.csv.gz")]
+    assert verdicts[0] == "enrolment" and "rep 0" not in verdicts
+    assert "enrolled with their first 1 repetitions" in (tmp_path / "o" / "report.md").read_text()
+
+
+def test_a_participant_who_cannot_be_enrolled_keeps_the_base_bundle(synthetic, tmp_path, monkeypatch):
+    _push_everything(monkeypatch)
+    res = evaluate_recording_streams(BUNDLE, synthetic, tmp_path / "o", progress=False, enroll=2)
+    u = res["enroll"]["participants"]["U806"]
+    assert u["enrolled"] is False and "wave" in u["reason"]  # the bundle's other gestures were never recorded
+    assert res["n"] == len(REPS)  # nothing was taken out of the scoring
+
+
+def test_online_adaptation_and_enrolment_bad_input(synthetic, tmp_path, capsys):
+    base = f"evaluate recordings --model {BUNDLE} --data {synthetic} --out {tmp_path / 'o'} -q"
+    cases = [(f"{base} --mode stream --adapt online", "reads absolute inputs"),
+             (f"{base} --adapt online", "go with --mode stream"),
+             (f"{base} --mode stream --threshold 1.5", "confidence_threshold"),
+             (f"{base} --mode stream --enroll -1", "--enroll")]
+    for argv, word in cases:
+        assert main(argv.split()) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and word in err, (argv, err)
+    assert not (tmp_path / "o").exists()

@@ -10,7 +10,9 @@ from waveman.cli import main
 from waveman.io import dataset as dataset_mod
 from waveman.io import mhomeges as mh
 from waveman.io.dataset import open_dataset
+from waveman.io.sources import open_source
 from waveman.radar.config import RadarConfig
+from waveman.runtime.segment import GestureSegmenter, SegmentConfig
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "mhomeges"
 PUSH = FIX / "longGes_1.2m" / "806" / "point_806_1.2m_push.csv.gz"
@@ -51,9 +53,15 @@ def _run(argv, capsys):
     return rc, cap.out, cap.err
 
 
-def _expected_segments(src: Path) -> list[list[int]]:
-    """Frame indices of the segments the reader keeps: all but each file's last."""
-    return [[f.frame_index for f in r] for r in mh.split_repetitions(mh.read_recording(src))[:-1]]
+def _expected_segments(src: Path, kind: str = "gesture") -> list[list[int]]:
+    """Frame indices of the segments the reader keeps: of a gesture file all but its last; of a
+    daily-motion file the segments serve's segmenter gives the model (``--segment mhomeges``)."""
+    if kind == "gesture":
+        return [[f.frame_index for f in r] for r in mh.split_repetitions(mh.read_recording(src))[:-1]]
+    with open_source(f"mhomeges:{src}", realtime=False) as s:
+        seg = GestureSegmenter(SegmentConfig.preset("mhomeges"), s.frame_period_s)
+        cut = [x for f, _ in s.frames_with_truth() for x in seg.push(f)] + seg.flush()
+    return [[f.frame_index for f in x.frames] for x in cut if x.reason != "too_long"]
 
 
 def test_rows_are_what_the_files_say(folder, capsys):
@@ -69,8 +77,10 @@ def test_rows_are_what_the_files_say(folder, capsys):
     n_total = 0
     for src, rel, participant, position, label, kind in FILES:
         rows = np.flatnonzero(meta["source"] == Path(rel).name)
-        expected = _expected_segments(src)
-        assert len(rows) == len(expected) == 2, rel  # three segments per fixture, the last left out
+        expected = _expected_segments(src, kind)
+        assert len(rows) == len(expected) >= 1, rel
+        if kind == "gesture":
+            assert len(rows) == 2, rel  # three segments per fixture, the last left out
         n_total += len(rows)
         for i, seg in zip(rows, expected):
             assert (meta["participant"][i], meta["position"][i], meta["label"][i], meta["kind"][i]) == \
@@ -86,9 +96,11 @@ def test_rows_are_what_the_files_say(folder, capsys):
             assert np.all(meta["gesture"][rows] == label)
         else:
             assert np.all(np.isnan(meta["distance_m"][rows])) and np.all(meta["gesture"][rows] == "dailyRandom")
-    assert len(ds) == n_total == 12
+    n_reject = int((meta["kind"] == "reject").sum())
+    assert len(ds) == n_total == 8 + n_reject and n_reject >= 2
     assert sorted(set(meta["label"][meta["kind"] == "reject"])) == ["none"]
-    assert "8 gesture and 4 reject samples of 4 participants at 3 positions" in stdout
+    assert f"8 gesture and {n_reject} reject samples of 4 participants at 3 positions" in stdout
+    assert ds.attrs["daily_cut"].startswith("runtime segmenter")
 
 
 def test_selection_options(folder, capsys):
@@ -106,7 +118,9 @@ def test_selection_options(folder, capsys):
     rc, _, err = _run([folder, "--out", out, "--force", "--users", "826"], capsys)
     assert rc == 0, err
     m = open_dataset(out).meta
-    assert set(m["participant"]) == {"U826"} and set(m["kind"]) == {"reject"} and len(m["kind"]) == 2
+    daily = PUSH  # the fixture copied as U826's daily motion
+    assert set(m["participant"]) == {"U826"} and set(m["kind"]) == {"reject"}
+    assert len(m["kind"]) == len(_expected_segments(daily, "reject"))
 
 
 def test_interrupted_import_leaves_no_file_and_keeps_the_old_one(folder, capsys, monkeypatch):

@@ -72,9 +72,9 @@ def test_adabn_takes_the_statistics_of_the_session_and_leaves_the_model_alone():
 
 
 def test_bad_adapt_mode_names_the_field():
-    assert ADAPT_MODES == ("none", "self-pooled", "co-pooled")
+    assert ADAPT_MODES == ("none", "online", "self-pooled", "co-pooled")
     for bad in ("per-user", "session", "self"):  # "session" and "self": measured, not adopted
-        with pytest.raises(ConfigError, match=r"train\.adapt: '.*' is not one of \['none', 'self-pooled', 'co-pooled"):
+        with pytest.raises(ConfigError, match=r"train\.adapt: '.*' is not one of \['none', 'online', 'self-pooled'"):
             TrainConfig(adapt=bad)
     assert "adapt" not in TrainConfig.for_method("ours").to_dict()  # old configs and jobs stay valid
     assert TrainConfig.for_method("ours", adapt="self-pooled").to_dict()["adapt"] == "self-pooled"
@@ -103,7 +103,7 @@ def test_fit_needs_the_sessions_and_beats_chance(features, split, adapted):
     ev = evaluate(res, features, split[1], sessions=sess)
     chance = 1.0 / len(res.classes)
     assert ev["gesture_accuracy"] > 2.5 * chance, ev["gesture_accuracy"]
-    with pytest.raises(ValueError, match="runtime pipeline"):
+    with pytest.raises(ValueError, match="adapted to the whole test set at once"):
         res.pipeline()
 
 
@@ -394,8 +394,8 @@ def test_snr_referenced_models_need_sessions_and_stay_off_the_runtime(features, 
         fit(fs, split[0], train_config=cfg, progress=False, num_threads=1)
     res = fit(fs, split[0], train_config=cfg, sessions=np.asarray(fs.meta["position"]).astype(str),
               progress=False, num_threads=1)
-    with pytest.raises(ValueError, match="runtime pipeline"):
-        res.pipeline()
+    with pytest.raises(ValueError, match="no session statistics to start from"):
+        res.pipeline()  # trained without adapt="online", the bundle would not know a session's SNR level
 
 
 def test_reference_features_shifts_only_the_snr_channel_and_only_when_the_spec_asks():
@@ -477,8 +477,9 @@ def test_evaluate_smooths_the_adapted_answers_when_asked(features, split, adapte
                                                                    propagate_alpha=1.0)):
         with pytest.raises(ConfigError, match=r"train\.propagate_"):
             TrainConfig(**bad)
-    with pytest.raises(ConfigError, match="needs an adapt mode"):
-        TrainConfig(propagate_k=3)
+    for mode in ("none", "online"):  # smoothing over a whole session is offline
+        with pytest.raises(ConfigError, match="needs an offline adapt mode"):
+            TrainConfig(adapt=mode, propagate_k=3, enhance=False)
     assert not {"propagate_k", "propagate_alpha"} & set(TrainConfig.for_method("ours", adapt="self-pooled").to_dict())
     assert TrainConfig.for_method("ours", adapt="self-pooled", propagate_k=5).to_dict()["propagate_k"] == 5
     res, sess = adapted

@@ -93,6 +93,14 @@ def register(subparsers) -> None:
                     help="instances: pre-cut repetitions (default); stream: whole files through the runtime")
     rc.add_argument("--resample", action="store_true",
                     help="resample the recordings to the bundle's frame period (nearest frame) instead of refusing")
+    rc.add_argument("--adapt", choices=("none", "online"), default="none",
+                    help="stream mode: online session adaptation as `waveman serve --adapt online` runs it, one "
+                         "adapter per participant over their files in order")
+    rc.add_argument("--threshold", type=float, default=None,
+                    help="stream mode: the confidence threshold, as `waveman serve --threshold` (default serve's, 0.5)")
+    rc.add_argument("--enroll", type=int, default=0, metavar="K",
+                    help="stream mode: first enrol each participant with their first K repetitions of every gesture "
+                         "(`waveman enroll`), which are then not scored")
     add_quiet_argument(rc)
     rc.set_defaults(func=_recordings)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -126,9 +134,15 @@ def _cross_distance(args) -> int:
 
 
 def _recordings(args) -> int:
-    score = evaluate_recording_streams if args.mode == "stream" else evaluate_recordings
-    res = score(args.model, args.data, args.out, distances=args.distances, users=args.users,
-                resample=args.resample, progress=drawing(not args.quiet))
+    if args.mode == "stream":
+        res = evaluate_recording_streams(args.model, args.data, args.out, distances=args.distances, users=args.users,
+                                         resample=args.resample, progress=drawing(not args.quiet), adapt=args.adapt,
+                                         enroll=args.enroll, threshold=args.threshold)
+    elif args.adapt != "none" or args.enroll or args.threshold is not None:
+        raise ValueError("--adapt, --enroll and --threshold go with --mode stream (the runtime's decisions)")
+    else:
+        res = evaluate_recordings(args.model, args.data, args.out, distances=args.distances, users=args.users,
+                                  resample=args.resample, progress=drawing(not args.quiet))
     accuracy = "n/a" if res["accuracy"] is None else f"{res['accuracy']:.1%}"
     rates = "".join(f"; false commands {v:.3f}/min ({k})" for k, v in res.get("false_commands_per_min", {}).items()
                     if v is not None)

@@ -15,6 +15,15 @@ in frame time and names its gesture, *missed* with none, *wrong* with one naming
 unless it overlaps the last segment (then it is ignored). Repetitions of a gesture the bundle
 does not know are not scored; sent decisions on them are counted apart. In the daily-motion
 files (``dailyRandom/``) every sent decision is a false command.
+
+Per participant (``adapt`` / ``enroll``): with ``adapt="online"`` one
+:class:`~waveman.runtime.adapt.OnlineAdapter` serves all of a participant's files, streamed in
+order (distance, then gesture), as ``waveman serve --adapt online`` would serve that person
+recording them one after another; its AdaBN updates run right after each decision
+(``synchronous``), so the figures do not depend on thread timing. With ``enroll=K`` each
+participant is first enrolled (:func:`waveman.train.enroll.enroll`) with their first K
+repetitions of every gesture, taken from their files in the same order; those repetitions are then
+not scored, and decisions on them count neither as answers nor as false commands.
 """
 
 from __future__ import annotations
@@ -36,8 +45,10 @@ from ..io.sources import open_source
 from ..pipeline import load_pipeline
 from ..progress import bar
 from ..radar.pointcloud import PointCloud
+from ..runtime.adapt import AdaptConfig, OnlineAdapter
 from ..runtime.segment import SegmentConfig
 from ..runtime.serve import Decision, DecisionConfig, Recogniser, run
+from ..train.enroll import EnrolmentError, enroll as enroll_person
 from .crossdistance.data import key
 from .recordings import _block, _sha256, _unmatched, _write_atomic, check_frame_period
 
@@ -68,6 +79,7 @@ class FileStream:
     frames: int = 0                  # frames streamed
     idle_frames: int = 0             # streamed frames in no segment of the file
     frame_period_s: float = mhomeges.FRAME_PERIOD_S
+    enrolled: list[Span] = field(default_factory=list)  # repetitions taken for enrolment (not scored)
 
     @property
     def minutes(self) -> float:
@@ -91,7 +103,7 @@ def _overlaps(a: tuple[int, int], span: Span) -> bool:
 
 
 def score_file(repetitions: Sequence[Span], last: Span | None, sent: Sequence[tuple[int, int, str]], truth: str,
-               known: Iterable[str], daily: bool = False) -> FileScore:
+               known: Iterable[str], daily: bool = False, enrolled: Sequence[Span] = ()) -> FileScore:
     """Score one file's sent decisions against its repetitions (module docstring).
 
     Parameters
@@ -108,6 +120,8 @@ def score_file(repetitions: Sequence[Span], last: Span | None, sent: Sequence[tu
         The gestures the bundle knows; repetitions of others are not scored.
     daily
         A daily-motion file: every sent decision is a false command.
+    enrolled
+        Repetitions taken for enrolment (left out of ``repetitions``): decisions on them are not scored.
     """
     if daily:
         return FileScore([], [], false_commands=len(sent), verdicts=["false command"] * len(sent))
@@ -126,6 +140,8 @@ def score_file(repetitions: Sequence[Span], last: Span | None, sent: Sequence[tu
         reps = [r.index for r in repetitions if _overlaps(d[:2], r)]
         if reps:
             score.verdicts.append("rep " + ",".join(map(str, reps)))
+        elif any(_overlaps(d[:2], r) for r in enrolled):
+            score.verdicts.append("enrolment")
         elif last is not None and _overlaps(d[:2], last):
             score.ignored_last += 1
             score.verdicts.append("last segment")
@@ -210,13 +226,38 @@ def select(data: Path, distances: Sequence[float] | None, users: Sequence[str] |
     return recs, daily
 
 
+def _enrol(pipeline, recs: Sequence[mhomeges.Recording], k: int, gestures: Sequence[str], user: str):
+    """(personal pipeline, {file: repetition indexes taken}, summary) of one participant enrolled with
+    their first ``k`` repetitions of each gesture, from ``recs`` in order (each file's last segment
+    is never taken). A participant who lacks them keeps the base pipeline; the summary says why."""
+    instances, labels, taken = [], [], {}
+    for g in gestures:
+        need = k
+        for r in (r for r in recs if r.gesture == g):
+            reps = mhomeges.split_repetitions(mhomeges.read_recording(r.path))[:-1]
+            for i, frames in enumerate(reps[:need]):
+                instances.append(frames)
+                labels.append(g)
+                taken.setdefault(r.path, set()).add(i)
+            need -= min(need, len(reps))
+            if not need:
+                break
+    try:
+        personal = enroll_person(pipeline, instances, labels, user=user, min_reps=k)
+    except EnrolmentError as exc:
+        return pipeline, {}, {"enrolled": False, "reason": str(exc)}
+    return personal, taken, {"enrolled": True, "repetitions": dict(Counter(labels))}
+
+
 def _rate(count: int, minutes: float) -> float | None:
     return count / minutes if minutes > 0 else None
 
 
 def evaluate_recording_streams(model: str | Path, data: str | Path, out: str | Path,
                                distances: Sequence[float] | None = None, users: Sequence[str] | None = None,
-                               resample: bool = False, progress: bool = True) -> dict[str, Any]:
+                               resample: bool = False, progress: bool = True, adapt: str = "none",
+                               enroll: int = 0, adapt_config: AdaptConfig | None = None,
+                               threshold: float | None = None) -> dict[str, Any]:
     """Stream every selected recording through the runtime and score its sent decisions.
 
     Parameters
@@ -235,6 +276,14 @@ def evaluate_recording_streams(model: str | Path, data: str | Path, out: str | P
         :data:`~waveman.evaluate.recordings.MAX_PERIOD_MISMATCH` (otherwise that is refused).
     progress
         Draw a progress bar over the files.
+    adapt
+        ``"online"``: one online adapter per participant (module docstring); the bundle must be adaptive.
+    adapt_config
+        Its settings (default :class:`~waveman.runtime.adapt.AdaptConfig`, serve's).
+    threshold
+        The confidence threshold of the decisions (``serve --threshold``; default serve's).
+    enroll
+        K > 0: enrol each participant with their first K repetitions of every gesture first.
 
     Returns
     -------
@@ -245,29 +294,59 @@ def evaluate_recording_streams(model: str | Path, data: str | Path, out: str | P
     model, data, out = Path(model), Path(data), Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "is a file, not a folder", str(out))
+    if adapt not in ("none", "online"):
+        raise ValueError(f"adapt: {adapt!r} is not one of none, online")
+    if not (isinstance(enroll, int) and enroll >= 0):
+        raise ValueError(f"--enroll: give a number of repetitions >= 0, got {enroll!r}")
     recs, daily = select(data, distances, users)
+    if enroll and not recs:
+        raise ValueError("--enroll: the selection has no gesture files to enrol from")
     pipeline = load_pipeline(model, threads=1, backend="onnx")
+    if adapt == "online" and not pipeline.adaptive:
+        raise ValueError(f"--adapt online: {model} reads absolute inputs (trained without session statistics); "
+                         "train one with `waveman train --recipe real`")
     bundle_period, resampled, assumptions = check_frame_period(model, pipeline, mhomeges.FRAME_PERIOD_S, resample)
-    seg_config, decision_config = SegmentConfig.preset(SEGMENT_PRESET), DecisionConfig()
+    seg_config = SegmentConfig.preset(SEGMENT_PRESET)
+    decision_config = DecisionConfig() if threshold is None else DecisionConfig(confidence_threshold=threshold)
     known = set(pipeline.labels)
+    adapt_config = adapt_config or AdaptConfig()
     out.mkdir(parents=True, exist_ok=True)
 
-    def new_recogniser(frame_period_s: float) -> Recogniser:
-        return Recogniser(pipeline, frame_period_s, seg_config, decision_config)
-
     streams: list[tuple[FileStream, FileScore]] = []
-    for rec in bar([*recs, *daily], progress, desc="stream", unit="file"):
+    enrolment: dict[str, dict[str, Any]] = {}
+    files = sorted([*recs, *daily], key=lambda r: r.user)  # stable: each participant's files in their order
+    user, pipe, adapter, taken = None, pipeline, None, {}
+    for rec in bar(files, progress, desc="stream", unit="file"):
+        if rec.user != user:  # a new participant: enrol, then a fresh adapter for all their files
+            user, pipe, taken = rec.user, pipeline, {}
+            if enroll:
+                pipe, taken, enrolment[f"U{user}"] = _enrol(pipeline, [r for r in recs if r.user == user],
+                                                            enroll, sorted(known), f"U{user}")
+            adapter = OnlineAdapter(pipe, adapt_config, synchronous=True) if adapt == "online" else None
+
+        def new_recogniser(frame_period_s: float) -> Recogniser:
+            return Recogniser(pipe, frame_period_s, seg_config, decision_config, adapter)
+
         fs = stream_recording(rec, new_recogniser, bundle_period if resampled else None)
+        held = taken.get(rec.path, set())
+        if held:  # the enrolment repetitions are not scored
+            fs.enrolled = [r for r in fs.repetitions if r.index in held]
+            fs.repetitions = [r for r in fs.repetitions if r.index not in held]
         sent = [(d.segment.frames[0].frame_index, d.segment.frames[-1].frame_index, d.label)
                 for d in fs.decisions if d.sent]
-        streams.append((fs, score_file(fs.repetitions, fs.last, sent, rec.gesture, known, daily=rec.kind == "reject")))
+        streams.append((fs, score_file(fs.repetitions, fs.last, sent, rec.gesture, known,
+                                       daily=rec.kind == "reject", enrolled=fs.enrolled)))
 
     _write_rows(out, streams)
     results = _results(streams, pipeline, model, data, distances, users, known)
     results.update({
         "runtime": {"segment_preset": SEGMENT_PRESET, "segment": dataclasses.asdict(seg_config),
                     "decision": dataclasses.asdict(decision_config), "backend": getattr(pipeline, "backend", None),
-                    "paced": False, "recogniser": "one fresh per file"},
+                    "paced": False, "recogniser": "one fresh per file",
+                    "adapt": adapt if adapt == "none" else {"mode": adapt, **dataclasses.asdict(adapt_config),
+                                                           "sessions": "one adapter per participant, files in order",
+                                                           "updates": "synchronous"}},
+        "enroll": {"k": enroll, "participants": enrolment} if enroll else None,
         "frame_period_s": {"recordings": mhomeges.FRAME_PERIOD_S, "bundle": bundle_period, "resampled": resampled,
                            "method": "nearest frame" if resampled else None},
         "assumptions": assumptions, "seconds": round(time.perf_counter() - t_start, 3)})
@@ -370,7 +449,12 @@ def report(results: dict[str, Any]) -> str:
              + "".join(f"; no recordings for {k} {v}" for k, v in r["selection"]["unmatched"].items() if v),
              f"- runtime: segmentation `{r['runtime']['segment_preset']}`, confidence threshold "
              f"{dec['confidence_threshold']:g}, cooldown {dec['cooldown_s']:g} s, "
-             "unpaced, one fresh recogniser per file",
+             "unpaced, one fresh recogniser per file; adaptation "
+             + ("none" if r["runtime"]["adapt"] == "none" else "online, one adapter per participant over their files")
+             + ("" if not r.get("enroll") else
+                f"; each participant enrolled with their first {r['enroll']['k']} repetitions of every gesture "
+                f"({sum(v['enrolled'] for v in r['enroll']['participants'].values())} of "
+                f"{len(r['enroll']['participants'])} enrolled; those repetitions not scored)"),
              f"- accuracy **{_pct(r['accuracy'])}** over {r['n']} repetitions (exactly one sent decision, the right "
              f"gesture); errors: missed {r['errors']['missed']}, wrong {r['errors']['wrong']}, "
              f"multiple {r['errors']['multiple']}",

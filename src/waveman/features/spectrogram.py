@@ -61,8 +61,9 @@ class FeatureConfig:
     ``log_weight``: weights ``log1p(amplitude / mean amplitude)`` instead of the amplitude, which
     tames the few strongest reflectors without discarding amplitude.
     ``snr_reference``: ``"session"`` shifts the ST channel of every session so its SNR level sits
-    at the same place (:func:`waveman.train.adapt.reference_snr`, applied by ``fit`` and
-    ``evaluate``, which then need the session of every row); ``"none"`` keeps absolute SNR.
+    at the same place (:func:`waveman.features.session.reference_snr`, applied by ``fit`` and
+    ``evaluate``, which then need the session of every row, and by the runtime's online
+    adaptation over what a session has shown so far); ``"none"`` keeps absolute SNR.
     """
 
     channels: tuple[str, ...] = ("DT", "XT", "ZT")

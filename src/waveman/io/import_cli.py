@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import warnings
 from collections import Counter
@@ -10,8 +11,10 @@ from collections import Counter
 import numpy as np
 
 from ..progress import add_quiet_argument, drawing
+from ..runtime.segment import GestureSegmenter, SegmentConfig, served_segments
 from .dataset import open_dataset
-from .mhomeges import DAILY_FOLDER, check_out_path, convert
+from .sources import open_source
+from .mhomeges import DAILY_FOLDER, FRAME_PERIOD_S, check_out_path, convert
 
 
 def register(subparsers) -> None:
@@ -23,8 +26,10 @@ def register(subparsers) -> None:
                                    "each file into repetitions at pauses and leave out its last segment (the walk to "
                                    "stop the recording). Positions are the distance folders (\"1.2m\"), participants "
                                    "\"U<user>\", labels the files' gesture names, the radar the iwr1443 preset; frame "
-                                   f"times are kept. The segments of {DAILY_FOLDER}/point_<user>_*.csv[.gz] become "
-                                   f"reject motions (kind \"reject\", label \"none\", position \"{DAILY_FOLDER}\"). "
+                                   f"times are kept. The segments that `waveman serve --segment mhomeges` cuts from "
+                                   f"{DAILY_FOLDER}/point_<user>_*.csv[.gz] (over-long ones left out) become reject "
+                                   "motions "
+                                   f"(kind \"reject\", label \"none\", position \"{DAILY_FOLDER}\"). "
                                    "Files with a misspelt gesture name are skipped and counted.")
     m.add_argument("dir", metavar="DIR", help="the mHomeGes folder")
     m.add_argument("--out", required=True, help="the dataset file to write (.h5); its folder must exist")
@@ -50,6 +55,20 @@ def _distances(text: str | None) -> list[float] | None:
     return out
 
 
+class _ServedSegments:
+    """Cuts a daily-motion file into the segments ``waveman serve --source mhomeges:FILE --segment
+    mhomeges`` classifies: the reject motions as the recogniser will meet them."""
+
+    name = "runtime segmenter (mhomeges preset)"
+
+    def __call__(self, path):
+        with open_source(f"mhomeges:{path}", realtime=False) as src:
+            segments = served_segments(src.frames_with_truth(),
+                                       GestureSegmenter(SegmentConfig.preset("mhomeges"), src.frame_period_s))
+        # the recording's frame times (frame number x period), as every imported sample keeps them
+        return [[dataclasses.replace(f, timestamp=f.frame_index * FRAME_PERIOD_S) for f in seg] for seg in segments]
+
+
 def cmd_mhomeges(args: argparse.Namespace) -> int:
     distances = _distances(args.distances)
     users = None if args.users is None else [u for u in args.users.split(",") if u.strip()]
@@ -57,7 +76,7 @@ def cmd_mhomeges(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = convert(args.dir, args.out, distances=distances, users=users, reject=not args.no_reject,
-                      progress=drawing(not args.quiet), overwrite=args.force)
+                      progress=drawing(not args.quiet), overwrite=args.force, daily_cut=_ServedSegments())
     name = getattr(args, "command_name", "import mhomeges")
     for w in caught:  # the reader's count of skipped files: one line each, not Python's two
         print(f"waveman {name}: warning: {' '.join(str(w.message).split())}", file=sys.stderr)

@@ -28,7 +28,7 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -232,7 +232,7 @@ def _matches(value, wanted) -> bool:
 
 
 def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5,
-                      drop_trailing: bool = True) -> list[Sample]:
+                      drop_trailing: bool = True, segments: list | None = None) -> list[Sample]:
     """The gesture instances of one recording as :class:`~waveman.io.dataset.Sample` objects.
 
     ``drop_trailing``: leave out the file's last segment, the volunteer walking to stop the
@@ -243,12 +243,16 @@ def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5,
     (the person stood straight in front of the radar, so ``azimuth_deg = elevation_deg = 0`` are
     nominal too, not measured), ``fidelity = "real"``.
 
-    A daily-motion file (``rec.kind == "reject"``) is cut the same way; its segments are reject
-    motions (:func:`scan_daily`).
+    A daily-motion file (``rec.kind == "reject"``) is cut the same way, or into ``segments`` when
+    given (lists of frames, e.g. the runtime's own segments); its segments are reject motions
+    (:func:`scan_daily`).
     """
-    reps = split_repetitions(read_recording(rec.path), gap_frames=gap_frames, min_frames=min_frames)
-    if drop_trailing:
-        reps = reps[:-1]
+    if segments is not None:
+        reps = list(segments)
+    else:
+        reps = split_repetitions(read_recording(rec.path), gap_frames=gap_frames, min_frames=min_frames)
+        if drop_trailing:
+            reps = reps[:-1]
     reject = rec.kind == "reject"
     nominal = float("nan") if reject else 0.0  # nobody measured where a daily motion happened
     return [Sample(frames=r, meta={
@@ -379,7 +383,7 @@ def check_out_path(out_path: str | Path, overwrite: bool = False) -> Path:
 def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] | None = None,
             users: Iterable[str] | None = None, gestures: Iterable[str] | None = None, reject: bool = True,
             gap_frames: int = 10, min_frames: int = 5, drop_trailing: bool = True, progress: bool = True,
-            overwrite: bool = True) -> Path:
+            overwrite: bool = True, daily_cut: Callable[[Path], list] | None = None) -> Path:
     """Write the selected recordings as a WaveMan HDF5 dataset (readable by ``open_dataset``).
 
     The output path and the selection (:func:`select_recordings`) are checked before any recording
@@ -401,17 +405,22 @@ def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] |
         Draw a progress bar over the files.
     overwrite
         Replace an existing ``out_path``; otherwise it is an error.
+    daily_cut
+        Cuts a daily-motion file (its path) into reject motions (lists of frames); default: at its
+        gaps, as the gesture files are cut.
     """
     out_path = check_out_path(out_path, overwrite)
     recs = select_recordings(root, distances=distances, users=users, gestures=gestures, reject=reject)
     samples: list[Sample] = []
     for rec in bar(recs, progress, desc="mHomeGes", unit="file"):
+        cut = daily_cut(rec.path) if daily_cut is not None and rec.kind == "reject" else None
         samples.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames,
-                                         drop_trailing=drop_trailing))
+                                         drop_trailing=drop_trailing, segments=cut))
     if not samples:
         raise MHomeGesError(f"{root}: the {len(recs)} selected recordings hold no segment of >= {min_frames} frames"
                             + (" besides their last one, which is left out" if drop_trailing else ""))
     return write_dataset(out_path, samples, radar_config=RadarConfig.preset("iwr1443").to_dict(),
                          attrs={"source": "mHomeGes", "root": str(root), "gestures": list(GESTURES),
                                 "frame_period_s": FRAME_PERIOD_S, "drop_trailing": bool(drop_trailing),
-                                "gap_frames": int(gap_frames), "min_frames": int(min_frames)})
+                                "gap_frames": int(gap_frames), "min_frames": int(min_frames),
+                                "daily_cut": "gaps" if daily_cut is None else getattr(daily_cut, "name", "custom")})

@@ -13,6 +13,7 @@ from ..pipeline import load_pipeline
 from ..robot.protocol import Sender, load_key, parse_address
 from ..ros2 import options as ros2_options
 from ..ros2.outputs import open_outputs
+from .adapt import OnlineAdapter
 from .demo import run_demo
 from .segment import load_segment_config
 from .serve import DecisionConfig, Recogniser, drop_frames, print_decision, run
@@ -29,7 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--source", required=True,
                    help="sim:SCRIPT.toml | replay:DATA.h5 | mhomeges:FILE.csv[.gz] | ti:/dev/ttyUSB0[,DATA] | tlv:FILE.bin"
                         " | mcap:FILE.mcap")
-    p.add_argument("--model", help="model bundle (.wvm); default: the bundled default model")
+    p.add_argument("--model", help="model bundle (.wvm), or a bundled model by name: default (the simulator's "
+                                   "five gestures), mhomeges (the ten mHomeGes gestures, IWR1443); default: default")
     p.add_argument("--udp", default=DEFAULT_UDP, metavar="HOST:PORT", help=f"robot bridge address (default {DEFAULT_UDP})")
     p.add_argument("--key-file", help="file holding the shared key (else $WAVEMAN_KEY)")
     p.add_argument("--insecure", action="store_true", help="send unsigned datagrams when no key is given")
@@ -40,6 +42,9 @@ def register(subparsers) -> None:
                    help="ti: use a board that is already configured and streaming (nothing is sent to it)")
     p.add_argument("--segment", default="default",
                    help="segmentation: a preset (default, mhomeges) or a TOML file of SegmentConfig fields")
+    p.add_argument("--adapt", choices=("none", "online"), default="none",
+                   help="online: answer each person at each place with the statistics of what that session has "
+                        "shown so far (a bundle trained with `waveman train --recipe real`); default none")
     p.add_argument("--threshold", type=float, default=0.5, help="confidence threshold (default 0.5)")
     p.add_argument("--cooldown-s", type=float, default=1.0, help="the same gesture is not sent twice within this")
     p.add_argument("--seed", type=int, help="seed of a sim: source")
@@ -85,6 +90,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         sender = Sender(target, key, insecure=args.insecure)  # refuses a missing key unless --insecure
         stack.callback(sender.close)
         pipeline = load_pipeline(args.model, args.threads, args.backend)
+        adapter = None
+        if args.adapt == "online":
+            adapter = OnlineAdapter(pipeline)  # refuses a bundle of absolute inputs
+            stack.callback(adapter.close)
         src = src or source()
         pipeline.check_frame_period(src.frame_period_s)
         if src.link is not None:  # a live board: one line each time its link goes down or comes back
@@ -93,7 +102,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                     log.warning(f"waveman serve: warning: {link.describe()}")
 
             src.link.subscribe(say)
-        recogniser = Recogniser(pipeline, src.frame_period_s, seg, decision)
+        recogniser = Recogniser(pipeline, src.frame_period_s, seg, decision, adapter)
         frames = src.frames_with_truth()
         if args.drop_frames:
             frames = drop_frames(frames, args.drop_frames, seed=args.seed or 0)

@@ -251,6 +251,18 @@ def segment_with_truth(frames_with_truth, segmenter: GestureSegmenter) -> tuple[
     return [(min(t), max(t)) for t in events.values()], segments
 
 
+def served_segments(frames, segmenter: GestureSegmenter) -> list[list[PointCloud]]:
+    """The frames of every segment ``segmenter`` gives the model over the stream ``frames`` (PointCloud
+    or (PointCloud, truth) items): what the runtime classifies, over-long segments left out as the
+    recogniser leaves them out."""
+    out: list[list[PointCloud]] = []
+    for item in frames:
+        frame = item[0] if isinstance(item, tuple) else item
+        out.extend(list(s.frames) for s in segmenter.push(frame) if s.reason != "too_long")
+    out.extend(list(s.frames) for s in segmenter.flush() if s.reason != "too_long")
+    return out
+
+
 def covering(segments: list[Segment], start_s: float, end_s: float) -> list[Segment]:
     """The segments that overlap more than half of the event ``[start_s, end_s]``."""
     need = 0.5 * max(end_s - start_s, 1e-9)

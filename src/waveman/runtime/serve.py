@@ -69,8 +69,11 @@ class Recogniser:
     """Segmenter + pipeline + rejection; :meth:`push` returns the decisions a frame completes."""
 
     def __init__(self, pipeline, frame_period_s: float, segment_config: SegmentConfig | None = None,
-                 config: DecisionConfig | None = None):
+                 config: DecisionConfig | None = None, adapter=None):
         self.pipeline = pipeline
+        #: answers segments with their session's statistics (``--adapt online``,
+        #: :class:`waveman.runtime.adapt.OnlineAdapter`); None: the pipeline alone
+        self.adapter = adapter
         self.segmenter = GestureSegmenter(segment_config, frame_period_s)
         self.config = config or DecisionConfig()
         #: What may be sent: the bundle's gesture classes (the robot maps the ones it knows and
@@ -81,7 +84,7 @@ class Recogniser:
     def decide(self, segment: Segment) -> Decision:
         if segment.reason == "too_long":
             return Decision(NONE, 0.0, False, "too_long", segment)
-        p = self.pipeline.predict(segment.frames)
+        p = (self.adapter or self.pipeline).predict(segment.frames)
         user = None
         if getattr(p, "user", None) is not None:
             user = {k: round(float(v), 3) for k, v in p.user.to_dict().items()}

@@ -53,7 +53,10 @@ import numpy as np
 import torch
 from torch import nn
 
-ADAPT_MODES = ("none", "self-pooled", "co-pooled")
+from ..features.session import (SNR_REFERENCE_QUANTILE, centre_sessions, reference_snr,  # noqa: F401 (re-exported)
+                                session_means)
+
+ADAPT_MODES = ("none", "online", "self-pooled", "co-pooled")
 #: The modes that self-train (and read ``TrainConfig.self_train_keep`` / ``self_train_epochs``).
 SELF_TRAINING_MODES = ("self-pooled", "co-pooled")
 
@@ -79,40 +82,6 @@ def session_ids(sessions: Sequence, n: int) -> np.ndarray:
     return s
 
 
-#: The SNR quantile of a session that :func:`reference_snr` puts at the centre of the ST window.
-#: An upper quantile, not the median: detection cuts the low end of a far session's SNR
-#: distribution at its threshold, which would bias a median upwards.
-SNR_REFERENCE_QUANTILE = 0.9
-
-
-def reference_snr(x: np.ndarray, sessions: np.ndarray, channel: int,
-                  quantile: float = SNR_REFERENCE_QUANTILE) -> tuple[np.ndarray, dict[str, int]]:
-    """``x`` (N, C, H, T) with channel ``channel`` (the ST spectrograms) of each session shifted
-    along its SNR bins, so the ``quantile`` of the session's pooled SNR histogram (the sum over its
-    rows and time steps) falls in bin ``H // 2``: a gain control per session. Bins moved in from
-    outside are empty. Returns the new array and the shift of each session in bins (positive:
-    towards higher SNR)."""
-    out = np.array(x, np.float32, copy=True)
-    h = out.shape[2]
-    shifts: dict[str, int] = {}
-    sessions = np.asarray(sessions, dtype=object)
-    for s in np.unique(sessions):
-        rows = np.flatnonzero(sessions == s)
-        pooled = out[rows, channel].sum(axis=(0, 2), dtype=np.float64)
-        if not pooled.sum() > 0:
-            shifts[str(s)] = 0
-            continue
-        q = int(np.searchsorted(np.cumsum(pooled) / pooled.sum(), quantile))
-        k = shifts[str(s)] = h // 2 - q
-        block = np.roll(out[rows, channel], k, axis=1)
-        if k > 0:
-            block[:, :k] = 0
-        elif k < 0:
-            block[:, k:] = 0
-        out[rows, channel] = block
-    return out, shifts
-
-
 def reference_features(fs, sessions):
     """FeatureSet ``fs`` with its ST channel referenced to each row's session when its spec asks for it
     (``FeatureConfig.snr_reference="session"``, :func:`reference_snr`); ``fs`` itself otherwise."""
@@ -123,29 +92,6 @@ def reference_features(fs, sessions):
         raise ValueError("features.snr_reference='session' needs the session of every row (sessions=...)")
     x, _ = reference_snr(fs.x, session_ids(sessions, len(fs)), f.channels.index("ST"))
     return replace(fs, x=x)
-
-
-def session_means(x: np.ndarray, sessions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:
-    """(N, ...) float32: row i holds the mean of its session's usable rows (zeros for a session
-    without any)."""
-    sessions = np.asarray(sessions, dtype=object)
-    ok = np.ones(len(x), bool) if usable is None else np.asarray(usable, bool)
-    out = np.zeros(np.shape(x), np.float32)
-    for s in np.unique(sessions):
-        rows = sessions == s
-        good = rows & ok
-        if good.any():
-            out[rows] = x[good].mean(axis=0, dtype=np.float64).astype(np.float32)
-    return out
-
-
-def centre_sessions(x: np.ndarray, sessions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:
-    """``x`` (N, ...) with each row's session mean subtracted (a new array).
-
-    The mean of a session is taken over its usable rows. Unusable rows are centred like the others,
-    but they never reach the classifier.
-    """
-    return np.asarray(x, np.float32) - session_means(x, sessions, usable)
 
 
 @torch.no_grad()
@@ -168,6 +114,30 @@ def adapt_batchnorm(model: nn.Module, x: np.ndarray, device: str = "cpu") -> nn.
     for bn in bns:
         bn.train()  # only the BatchNorm layers update; dropout stays off
     m(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)).to(device))
+    return m.eval()
+
+
+@torch.no_grad()
+def session_batchnorm(model: nn.Module, x: np.ndarray, prior_rows: float) -> nn.Module:
+    """A copy of ``model`` whose BatchNorm statistics are those of ``x`` (n, ...) blended with the
+    trained ones, each layer's mean and variance weighted ``n : prior_rows`` (AdaBN with a prior)."""
+    m = copy.deepcopy(model)
+    bns = [mod for mod in m.modules() if isinstance(mod, nn.modules.batchnorm._BatchNorm)]
+    if not bns or len(x) < 2:
+        return m.eval()
+    trained = [(bn.running_mean.clone(), bn.running_var.clone()) for bn in bns]
+    for bn in bns:
+        bn.reset_running_stats()
+        bn.momentum = None  # a cumulative average: exactly this batch's statistics
+    m.eval()
+    for bn in bns:
+        bn.train()
+    m(torch.from_numpy(np.ascontiguousarray(x, np.float32)))
+    w = len(x) / (len(x) + prior_rows)
+    for bn, (mean0, var0) in zip(bns, trained):
+        bn.running_mean.mul_(w).add_((1 - w) * mean0)
+        bn.running_var.mul_(w).add_((1 - w) * var0)
+        bn.momentum = 0.1
     return m.eval()
 
 

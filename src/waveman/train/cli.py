@@ -17,10 +17,11 @@ import torch
 
 from ..features.featurize import extract_features
 from ..io.dataset import merge_datasets, open_dataset
+from ..labels import NONE
 from ..methods import METHODS, radar_spec
 from ..pipeline import Pipeline
 from ..progress import add_quiet_argument, drawing
-from .config import PRESETS, TrainConfig
+from .config import PRESETS, REAL_RECIPE, TrainConfig
 from .fit import fit, git_revision
 
 log = logging.getLogger(__name__)
@@ -43,11 +44,18 @@ def register(subparsers) -> None:
     p.add_argument("--data", required=True, action="append",
                    help="dataset .h5 (waveman simulate / import / collect); give it again to train on several "
                         "files of one radar (e.g. a simulated twin and recordings), joined on their common columns")
-    p.add_argument("--train-positions", help="comma-separated positions to train on (default: all)")
+    p.add_argument("--train-positions", help="comma-separated positions to train on (default: all); positions of "
+                                             "reject motions only (mHomeGes dailyRandom) are always trained on "
+                                             "unless --test-positions names them")
     p.add_argument("--test-positions", help="comma-separated positions to evaluate on (default: all other "
                                             "positions; with no other position, nothing)")
-    p.add_argument("--method", default="ours", choices=tuple(METHODS),
-                   help="a registered method (waveman.methods; default ours)")
+    p.add_argument("--recipe", choices=("auto", "method", "real"), default="auto",
+                   help="real: the adopted real-data recipe as served (method alignment, channels DT,XT,YT,ZT,ST "
+                        "with the session-referenced SNR, augmented, session statistics kept online: serve it with "
+                        "--adapt online); method: the method's own training; auto (default): real for an IWR1443 "
+                        "dataset (recordings or its twin) with no --method given, method otherwise")
+    p.add_argument("--method", default=None, choices=tuple(METHODS),
+                   help="a registered method (waveman.methods; default ours, or the recipe's)")
     p.add_argument("--enhance", action=argparse.BooleanOptionalAction, default=None,
                    help="train and apply the spectrogram enhancer (default: on for ours)")
     p.add_argument("--attention", choices=("none", "se", "dbca"), default=None,
@@ -93,24 +101,33 @@ def _train(args) -> int:
     unknown = [p for p in train_pos if p not in have]
     if unknown:
         raise ValueError(f"--train-positions: {unknown} not in the dataset (it has {have})")
-    test_pos = _positions(args.test_positions) or [str(p) for p in have if p not in train_pos]
-    unknown = [p for p in test_pos if p not in have]
+    test_pos = _positions(args.test_positions)
+    unknown = [p for p in test_pos or [] if p not in have]
     if unknown:
         raise ValueError(f"--test-positions: {unknown} not in the dataset (it has {have})")
+    # reject motions recorded at no gesture position (mHomeGes dailyRandom/) belong to no distance: they
+    # train the reject class whatever --train-positions says, unless --test-positions names them
+    train_pos += [p for p in reject_only_positions(ds.meta) if p not in train_pos and p not in (test_pos or [])]
+    test_pos = test_pos or [str(p) for p in have if p not in train_pos]
     tr = np.flatnonzero(np.isin(pos, train_pos))
     te = np.flatnonzero(np.isin(pos, test_pos)) if test_pos else None
+    radar = ds.radar_config.get("name")
+    recipe = args.recipe if args.recipe != "auto" else \
+        "real" if radar == "iwr1443" and args.method is None else "method"
+    real = REAL_RECIPE if recipe == "real" else {"method": "ours", "channels": None, "train": {}}
+    name = args.method or real["method"]
     overrides = {"epochs": args.epochs, "seed": args.seed, "attention": args.attention, "enhance": args.enhance,
                  "align_method": args.align, "confidence_threshold": args.threshold}
-    cfg = TrainConfig.for_method(args.method, **{**PRESETS[args.preset]["train"], **overrides})
+    cfg = TrainConfig.for_method(name, **{**PRESETS[args.preset]["train"], **real["train"], **overrides})
     cache = Path(args.cache_dir) if args.cache_dir else out.parent / ".features"
     progress = drawing(not args.quiet)
     # the input spec follows the radar the data came from (the IWR1443 twin and recordings have their own windows)
-    spec = radar_spec(cfg.method, ds.radar_config.get("name"), cfg.align_method)
+    spec = radar_spec(cfg.method, radar, cfg.align_method, real["channels"])
     feats = extract_features(ds, spec, cache_dir=cache, progress=progress)
-    res = fit(feats, tr, method=args.method, test_idx=te, train_config=cfg, preset=args.preset, device=args.device,
-              out_dir=out, progress=progress, num_threads=args.threads, dataset=ds)
+    res = fit(feats, tr, method=name, test_idx=te, train_config=cfg, preset=args.preset, device=args.device,
+              out_dir=out, progress=progress, num_threads=args.threads, dataset=ds, sessions=sessions(ds.meta))
     m = res.metrics
-    print(f"trained {args.method} on {train_pos} ({m['num_train']} samples) in {m['train_seconds']:.1f} s "
+    print(f"trained {name} ({recipe} recipe) on {train_pos} ({m['num_train']} samples) in {m['train_seconds']:.1f} s "
           f"({m['train_samples_per_s']:.0f} samples/s); final train accuracy {m['final_train_acc']:.3f}")
     if te is not None:
         per = ", ".join(f"{k} {v:.3f}" for k, v in m.get("per_position", {}).items())
@@ -119,6 +136,22 @@ def _train(args) -> int:
     if args.publish:
         _publish(out / "model.wvm", Path(args.publish), res, args)
     return 0
+
+
+def reject_only_positions(meta: dict) -> list[str]:
+    """The positions of the dataset that hold reject motions only (label ``none``)."""
+    pos = np.asarray(meta["position"]).astype(str)
+    label = np.asarray(meta["label"]).astype(str)
+    return sorted(str(p) for p in set(pos) if np.all(label[pos == p] == NONE))
+
+
+def sessions(meta: dict) -> np.ndarray:
+    """The session of every row: one person at one place, ``participant@position`` (the position
+    alone for a dataset without participants)."""
+    pos = np.asarray(meta["position"]).astype(str)
+    if "participant" not in meta:
+        return pos.astype(object)
+    return np.asarray([f"{u}@{p}" for u, p in zip(np.asarray(meta["participant"]).astype(str), pos)], dtype=object)
 
 
 def _publish(bundle: Path, dest: Path, res, args) -> None:

@@ -43,6 +43,8 @@ class TrainConfig:
     augment: dict = field(default_factory=dict)
     label_smoothing: float = 0.0
     #: Test-time adaptation (:mod:`waveman.train.adapt`; ``fit``/``evaluate`` then need ``sessions``):
+    #: ``"online"``: trained on session-centred inputs, answered with session centring and AdaBN, which
+    #: the runtime keeps causally (``waveman serve --adapt online``, :mod:`waveman.runtime.adapt`);
     #: ``"self-pooled"``: session centring, AdaBN and self-training on the pooled answers of all test
     #: sessions; ``"co-pooled"``: the same with pseudo-labels from the product with a teacher's answers.
     #: Left out of ``to_dict`` at ``"none"``.
@@ -86,9 +88,14 @@ class TrainConfig:
             raise ConfigError(f"train.self_train_epochs: must be an integer >= 1, got {self.self_train_epochs!r}")
         if not isinstance(self.propagate_k, int) or isinstance(self.propagate_k, bool) or self.propagate_k < 0:
             raise ConfigError(f"train.propagate_k: must be an integer >= 0, got {self.propagate_k!r}")
-        if self.propagate_k and self.adapt == "none":
-            raise ConfigError("train.propagate_k: smooths the answers within each test session; it needs an adapt "
-                              f"mode ({' | '.join(m for m in ADAPT_MODES if m != 'none')}), not adapt='none'")
+        if self.adapt == "online" and self.enhance:
+            raise ConfigError("train.adapt='online': the runtime centres the classifier's input on its session, "
+                              "which a model with the enhancer does not take; train without it (--no-enhance, "
+                              "or method alignment)")
+        if self.propagate_k and self.adapt in ("none", "online"):
+            raise ConfigError("train.propagate_k: smooths the answers within each test session; it needs an offline "
+                              f"adapt mode ({' | '.join(m for m in ADAPT_MODES if m not in ('none', 'online'))}), "
+                              f"not adapt={self.adapt!r}")
         if not 0.0 < self.propagate_alpha < 1.0:
             raise ConfigError(f"train.propagate_alpha: must be in (0, 1), got {self.propagate_alpha}")
 
@@ -121,6 +128,22 @@ class TrainConfig:
             kw.setdefault("attention", self.attention)
         return kw
 
+
+#: Spectrogram augmentation of the aligned methods on recordings (:class:`waveman.train.augment.AugmentConfig`
+#: fields; the cross-distance protocol's ``training="augmented"``). Only the aligned pipeline is
+#: augmented: its windows are centred on the gesture, so a scale about the window centre is a scale
+#: about the gesture centre (the baseline's room-scale raw windows are not).
+AUGMENT: dict[str, Any] = {"scale": 0.2, "speed": 0.2, "time_stretch": 0.2, "time_shift": 0.1, "offset_m": 0.05,
+                           "keep": [0.4, 1.0]}
+
+#: The adopted real-data recipe as the runtime serves it (``waveman train --recipe real``, the
+#: default for IWR1443 datasets): the aligned pipeline without the enhancer, five channels with the
+#: session-referenced SNR, point dropout down to 0.1, trained on session-centred inputs whose
+#: statistics the runtime keeps causally (``adapt="online"``). The offline steps of the measured
+#: recipe (pooled co-training with the raw pipeline, neighbourhood smoothing) need the whole test
+#: set and are not part of it.
+REAL_RECIPE: dict[str, Any] = {"method": "alignment", "channels": ("DT", "XT", "YT", "ZT", "ST"),
+                               "train": {"augment": {**AUGMENT, "keep": [0.1, 1.0]}, "adapt": "online"}}
 
 #: The training schedules (``--preset``): ``paper`` is the paper's (70 epochs, Sec. IV-D-2);
 #: ``quick`` is for tests and CI smoke runs.

@@ -63,17 +63,19 @@ class TrainResult:
     data_source: dict[str, Any]
     enhancer_log: dict[str, Any] | None = None
     out_dir: Path | None = None
+    #: ``adapt="online"``: the training statistics a served session starts from (Pipeline's session_prior)
+    session_prior: dict[str, np.ndarray] | None = None
 
     def pipeline(self) -> Pipeline:
-        if self.config.adapt != "none":
-            raise ValueError(f"train.adapt={self.config.adapt!r}: the model expects session-centred inputs and "
-                             "per-session BatchNorm statistics, which the runtime pipeline does not keep")
+        if self.config.adapt not in ("none", "online"):
+            raise ValueError(f"train.adapt={self.config.adapt!r}: the model is adapted to the whole test set at "
+                             "once, which the runtime cannot do; train with adapt 'online' for a served bundle")
         return Pipeline(spec=self.spec, model=self.model, classes=self.classes, enhancer=self.enhancer,
                         model_name=self.config.model, model_kwargs=self.config.model_options(
                             len(self.classes), self.spec.shape),
                         enhancer_kwargs=self.enhancer_config.generator_kwargs() if self.enhancer is not None else None,
                         confidence_threshold=self.config.confidence_threshold,
-                        metadata=self.bundle_metadata())
+                        metadata=self.bundle_metadata(), session_prior=self.session_prior)
 
     def bundle_metadata(self) -> dict[str, Any]:
         return {"train": self.config.to_dict(),
@@ -189,7 +191,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     if te is not None and te.size == 0:
         raise ValueError("test split is empty")
     sess = session_ids(sessions, n) if cfg.adapt != "none" else None
-    fs = reference_features(fs, sessions)
+    raw_fs, fs = fs, reference_features(fs, sessions)
 
     out = Path(out_dir) if out_dir else None
     resolved = {"train": cfg.to_dict(), "enhancer": ecfg.to_dict() if cfg.enhance else None, "spec": fs.spec.to_dict(),
@@ -285,7 +287,9 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         metrics["enhancer_seconds"] = elog.get("seconds", float("nan"))
     result = TrainResult(model=model, enhancer=E, classes=classes, spec=fs.spec, config=cfg,
                          enhancer_config=ecfg if cfg.enhance else None, history=history, metrics=metrics,
-                         predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out)
+                         predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out,
+                         session_prior=_session_prior(raw_fs, x_all, tr_fit, sess, Y.cpu().numpy(), len(classes))
+                         if cfg.adapt == "online" else None)
     if te is not None:
         ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess, teacher=teacher)
         metrics.update({k: v for k, v in ev.items() if k != "predictions"})
@@ -295,9 +299,27 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         if result.predictions:
             np.savez(out / "predictions.npz", **{k: np.asarray(v, dtype=str if v.dtype == object else v.dtype)
                                                  for k, v in result.predictions.items()})
-        if cfg.adapt == "none":  # an adapted model needs session statistics the runtime does not keep
+        if cfg.adapt in ("none", "online"):  # the offline modes adapt to the whole test set, not servable
             result.save(out / "model.wvm")
     return result
+
+
+def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: np.ndarray,
+                   y: np.ndarray, num_classes: int) -> dict[str, np.ndarray]:
+    """The training statistics a served session starts from (:class:`waveman.features.session.RunningSession`):
+    the mean input of ``rows`` as the model reads it (``x``, referenced); with a session-referenced SNR
+    channel, the mean per-row SNR histogram of the raw inputs; and the class templates, the mean
+    session-centred input of each class ``y`` (zeros for a class without rows)."""
+    f = raw.spec.features
+    st = f.snr_reference != "none"
+    hist = raw.x[rows, f.channels.index("ST")].sum(axis=2, dtype=np.float64).mean(0) if st else None
+    centred = x[rows] - session_means(x[rows], sessions[rows])
+    templates = np.zeros((num_classes, *x.shape[1:]), np.float32)
+    for c in range(num_classes):
+        if (y == c).any():
+            templates[c] = centred[y == c].mean(axis=0, dtype=np.float64)
+    return {"mean_input": x[rows].mean(axis=0, dtype=np.float64).astype(np.float32), "snr_histogram": hist,
+            "class_means": templates}
 
 
 def _raw_source(dataset, fs: FeatureSet):

@@ -10,8 +10,8 @@ import torch
 
 from ..features.featurize import FeatureSet, extract_features, is_reject
 from ..labels import NONE
-from .adapt import (SELF_TRAIN_ANCHORS, SELF_TRAIN_LR_SCALE, adapt_batchnorm, centre_sessions, propagate,
-                    reference_features, self_train_pooled, session_ids)
+from .adapt import (SELF_TRAIN_ANCHORS, SELF_TRAIN_LR_SCALE, SELF_TRAINING_MODES, adapt_batchnorm, centre_sessions,
+                    propagate, reference_features, self_train_pooled, session_ids)
 from .enhancer import apply_enhancer
 
 
@@ -61,7 +61,8 @@ def evaluate(result, data, idx, *, x: np.ndarray | None = None, device: str | No
     otherwise the enhancer and the referencing are applied here.
     Unusable rows are predicted ``"none"`` (wrong for a gesture, right for a reject motion).
     With an ``adapt`` mode the rows of each session in ``idx`` are centred on their own mean and
-    classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``);
+    classified with BatchNorm statistics re-estimated on them (``sessions``: one id per row of ``data``;
+    ``adapt="online"`` stops there: the whole session's statistics, which the runtime approaches causally);
     ``adapt="self-pooled"`` classifies them with one copy self-trained on all of them
     (:func:`~waveman.train.adapt.self_train_pooled`), using :data:`~waveman.train.adapt.SELF_TRAIN_ANCHORS` centred training rows as the labelled anchors.
     ``adapt="co-pooled"`` is ``"self-pooled"`` with pseudo-labels from the product of the model's answers
@@ -96,13 +97,15 @@ def evaluate(result, data, idx, *, x: np.ndarray | None = None, device: str | No
         sess = sess_all[idx]
         xs = centre_sessions(xs, sess, usable)
         names = np.unique(sess[usable])
-        ax, ay = _anchors(result, fs, x, sess_all, dev)  # every adapt mode self-trains
-        tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
+        pooled = result.model
+        if cfg.adapt in SELF_TRAINING_MODES:
+            ax, ay = _anchors(result, fs, x, sess_all, dev)
+            tune = dict(lr=cfg.lr * SELF_TRAIN_LR_SCALE, batch_size=cfg.batch_size,
                         label_smoothing=cfg.label_smoothing, keep=cfg.self_train_keep,
                         epochs=cfg.self_train_epochs, device=dev)
-        pooled = self_train_pooled(result.model, [xs[usable & (sess == s)] for s in names], ax, ay,
-                                       seed=cfg.seed, **tune,
-                                   priors=None if teacher is None else [teacher[usable & (sess == s)] for s in names])
+            priors = None if teacher is None else [teacher[usable & (sess == s)] for s in names]
+            pooled = self_train_pooled(result.model, [xs[usable & (sess == s)] for s in names], ax, ay,
+                                       seed=cfg.seed, **tune, priors=priors)
         for s in names:
             rows = usable & (sess == s)
             m = adapt_batchnorm(pooled, xs[rows], device=dev)

@@ -18,19 +18,11 @@ import numpy as np
 from ...features.featurize import extract_features
 from ...io.dataset import open_dataset
 from ...methods import method, mhomeges_spec
-from ...train.config import TrainConfig, schedule, schedule_enhancer, schedule_epochs
+from ...train.config import AUGMENT, TrainConfig, schedule, schedule_enhancer, schedule_epochs
 from ...train.fit import fit
 from ..config import CrossDistanceConfig
 from .data import sessions, splits
 from .scoring import score
-
-#: ``training="augmented"``: the spectrogram augmentation of the aligned methods
-#: (:class:`waveman.train.augment.AugmentConfig` fields). Only the aligned pipeline is augmented: its
-#: windows are centred on the gesture, so a scale about the window centre is a scale about the
-#: gesture centre (the baseline's room-scale raw windows are not).
-AUGMENT: dict[str, Any] = {"scale": 0.2, "speed": 0.2, "time_stretch": 0.2, "time_shift": 0.1, "offset_m": 0.05,
-                           "keep": [0.4, 1.0]}
-
 
 def train_options(cfg: CrossDistanceConfig, name: str) -> dict[str, Any]:
     """The TrainConfig fields the resolved ``cfg`` sets for method ``name`` on top of the schedule."""

@@ -1,0 +1,111 @@
+"""Decision latency of online session adaptation against a 256x256 complex fft2, on one thread.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/adapt_latency.py --model REAL.wvm --data PATH/mhomeges \
+        [--users 813,816] [--distances 2.55,3] [--record]
+
+The recordings are cut into segments by serve's segmenter (``--segment mhomeges``) first; then each
+segment's decision (``Recogniser.decide``: features, session statistics, model, rejection) is
+timed, without and with ``--adapt online`` (the AdaBN updates on their worker thread, as serve runs
+them). The reference, numpy's ``fft2`` of a 256x256 complex128 array, is timed in the same run
+before and after (median of 200 calls each). Target: the median adapted decision within 1.25x of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+
+from _record import record  # noqa: E402
+
+
+def fft2_ms(n: int = 200) -> float:
+    x = (np.random.default_rng(0).standard_normal((256, 256))
+         + 1j * np.random.default_rng(1).standard_normal((256, 256)))
+    t = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        np.fft.fft2(x)
+        t.append(time.perf_counter() - t0)
+    return statistics.median(t) * 1e3
+
+
+def quantile(v, q):
+    return float(np.quantile(np.asarray(v), q)) if v else float("nan")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--users", default="813,816")
+    ap.add_argument("--distances", default="2.55,3")
+    ap.add_argument("--record", action="store_true", help="write the section of docs/benchmarks.md")
+    args = ap.parse_args()
+
+    import torch
+
+    from waveman.evaluate.recording_streams import SEGMENT_PRESET, select
+    from waveman.io.sources import open_source
+    from waveman.pipeline import load_pipeline
+    from waveman.runtime.adapt import OnlineAdapter
+    from waveman.runtime.segment import GestureSegmenter, SegmentConfig
+    from waveman.runtime.serve import DecisionConfig, Recogniser
+
+    torch.set_num_threads(1)
+    recs, _ = select(Path(args.data), [float(d) for d in args.distances.split(",")], args.users.split(","))
+    cfg = SegmentConfig.preset(SEGMENT_PRESET)
+    segments = []
+    for rec in recs:
+        with open_source(f"mhomeges:{rec.path}", realtime=False) as src:
+            seg = GestureSegmenter(cfg, src.frame_period_s)
+            for frame, _ in src.frames_with_truth():
+                segments.extend(s for s in seg.push(frame) if s.reason != "too_long")
+            segments.extend(s for s in seg.flush() if s.reason != "too_long")
+    pipe = load_pipeline(args.model, threads=1, backend="onnx")
+    ref0 = fft2_ms()
+    timings = {}
+    for name in ("none", "online"):
+        adapter = OnlineAdapter(pipe) if name == "online" else None
+        rec = Recogniser(pipe, 0.1, cfg, DecisionConfig(), adapter)
+        t = []
+        for s in segments:
+            t0 = time.perf_counter()
+            rec.decide(s)
+            t.append((time.perf_counter() - t0) * 1e3)
+            if adapter is not None:
+                adapter.wait()  # a segment a second leaves the update its time; it is not on the path timed
+        timings[name] = t
+        if adapter is not None:
+            adapter.close()
+    ref = (ref0 + fft2_ms()) / 2
+    rows = ["| decision path | median | p90 | p99 | median / fft2 |", "|---|---|---|---|---|",
+            f"| reference: numpy fft2, 256x256 complex128 | {ref:.3f} ms | | | 1.00 |"]
+    for name, label in (("none", "plain (`waveman serve`)"), ("online", "`--adapt online`")):
+        t = timings[name]
+        rows.append(f"| {label} | {quantile(t, .5):.3f} ms | {quantile(t, .9):.3f} ms | {quantile(t, .99):.3f} ms "
+                    f"| {quantile(t, .5) / ref:.2f} |")
+    body = (f"{len(segments)} segments of {len(recs)} recordings (participants {args.users}, distances "
+            f"{args.distances} m), model `{Path(args.model).name}` ({pipe!r}), one thread. A decision: features "
+            "(alignment, spectrograms), the session's statistics, the model, rejection; AdaBN runs after it on the "
+            "adapter's worker thread.\n\n" + "\n".join(rows) + "\n\nTarget: the adapted median within 1.25x of "
+            f"the fft2: {'met' if quantile(timings['online'], .5) <= 1.25 * ref else 'not met'}.")
+    if args.record:
+        record("adapt-latency", "Online runtime: decision latency with session adaptation",
+               "OMP_NUM_THREADS=1 python benchmarks/adapt_latency.py --model REAL.wvm --data PATH/mhomeges --record",
+               body)
+    else:
+        print(body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
