@@ -258,3 +258,60 @@ def test_a_compiled_session_copy_answers_as_the_torch_one(online, features):
     assert not isinstance(run, type(m))
     np.testing.assert_allclose(onnx.probabilities(x, model=run), pipe.probabilities(x, model=m), atol=1e-4)
     assert pipe.compile(m) is m  # a torch pipeline runs the copy itself
+
+
+def _garbage_stream(minutes: float, period_s: float, seed: int = 0):
+    """(frame, None) items: ``minutes`` of a person who never gestures (a hand wandering at random, as
+    the reject motions do) between stretches of scattered noise points and of nothing."""
+    import sys
+    from pathlib import Path as P
+
+    sys.path.insert(0, str(P(__file__).parent))
+    import synth
+    from waveman.radar.pointcloud import PointCloud
+
+    rng = np.random.default_rng(seed)
+    n_total, k = int(minutes * 60 / period_s), 0
+    while k < n_total:
+        kind = rng.integers(3)
+        if kind == 0:  # daily motion: a wandering hand somewhere in the room
+            d, az, el = synth.POSITIONS[rng.choice(list(synth.POSITIONS))]
+            frames = synth.instance("none", d, az, el, rng)
+        elif kind == 1:  # noise: a few points anywhere, any velocity
+            frames = []
+            for _ in range(int(rng.integers(10, 60))):
+                n = int(rng.integers(1, 12))
+                xyz = rng.uniform([-3, 0.5, -1], [3, 6, 1.5], (n, 3))
+                frames.append(PointCloud.from_xyz(xyz[:, 0], xyz[:, 1], xyz[:, 2], rng.normal(0, 1.5, n),
+                                                  rng.uniform(0.1, 1, n), snr=rng.uniform(5, 30, n)))
+        else:  # nothing
+            frames = [PointCloud.from_xyz(*np.zeros((5, 0)))] * int(rng.integers(10, 40))
+        for f in frames:
+            yield PointCloud.from_xyz(f.x, f.y, f.z, f.velocity, f.amplitude, snr=f.snr, frame_index=k,
+                                      timestamp=k * period_s), None
+            k += 1
+
+
+def test_ten_minutes_of_garbage_do_not_drift_into_false_commands(online):
+    """Adapting on daily motion and noise (nobody gestures) sends no more commands than the plain
+    bundle, and no more late in the stream than early; the memory stays bounded."""
+    from waveman.runtime.serve import DecisionConfig, Recogniser, run
+
+    res, _ = online
+    pipe = res.pipeline()
+    period = 0.05
+    sent = {}
+    for mode in ("none", "online"):
+        adapter = OnlineAdapter(pipe, AdaptConfig(), synchronous=True) if mode == "online" else None
+        rec = Recogniser(pipe, period, None, DecisionConfig(), adapter)
+        out = run(_garbage_stream(10.0, period), rec, None, heartbeat_s=None)
+        t = np.array([d.segment.detected_s for d in out.decisions if d.sent])
+        sent[mode] = (len(t), int((t < 300).sum()), int((t >= 300).sum()), len(out.decisions))
+        if adapter is not None:
+            assert len(adapter.sessions) <= adapter.config.max_sessions
+            assert all(len(s.stats) <= adapter.config.capacity for s in adapter.sessions.values())
+            assert any(s.model is not None for s in adapter.sessions.values())  # it did adapt
+    (n0, _, _, segs), (n1, early, late, _) = sent["none"], sent["online"]
+    assert segs > 50, sent  # the stream gave the recogniser plenty to answer
+    assert n1 <= n0 + max(3, 0.1 * n0), sent
+    assert late <= early + max(3, 0.25 * early), sent
