@@ -126,8 +126,8 @@ class OnlineAdapter:
 
     # -- answering --------------------------------------------------------------------------------
     def predict(self, frames):
-        """The Prediction of one segment with its session's statistics; the session learns from it
-        when it is answered as a gesture (module docstring)."""
+        """The Prediction of one segment with its session's statistics; a usable segment then enters
+        its session (module docstring)."""
         from ..pipeline import Prediction  # the pipeline imports nothing of the runtime
 
         p = self.pipeline
@@ -146,8 +146,9 @@ class OnlineAdapter:
             with self._lock:
                 s.stats.add(f.x, int(np.argmax(prob)))  # counted as the class it was answered as
                 s.decisions += 1
-                if f.user is not None:
-                    s.position = s.position + (np.array([float(f.user.x), float(f.user.y)]) - s.position) / s.decisions
+                if f.user is not None:  # the running mean of the session's places
+                    here = np.array([float(f.user.x), float(f.user.y)])
+                    s.position = s.position + (here - s.position) / s.decisions
             self._schedule(s)
         return answer
 
@@ -163,7 +164,8 @@ class OnlineAdapter:
             if len(s.stats) < self.config.adabn_min_rows:
                 return False
             m = s.stats.current_mean()
-        return float(np.linalg.norm(m - mine)) < float(np.linalg.norm(m - self.pipeline.session_prior["mean_input"]))
+        prior = self.pipeline.session_prior["mean_input"]
+        return float(np.linalg.norm(m - mine)) < float(np.linalg.norm(m - prior))
 
     def _schedule(self, s: Session) -> None:
         if not (self.config.adabn or s.stats.class_means is not None) or len(s.stats) < self.config.adabn_min_rows:
@@ -185,7 +187,7 @@ class OnlineAdapter:
         m = session_batchnorm(self.pipeline.model, x, self.config.prior_rows) if self.config.adabn else None
         labels = None
         if s.stats.class_means is not None:
-            labels = self.pipeline.probabilities(x, model=m).argmax(axis=1).tolist()
+            labels = self.pipeline.probabilities(x, model=m, calibrate=False).argmax(axis=1).tolist()
         if m is not None and not self.synchronous:  # serve: the session's copy on the pipeline's engine
             m = self.pipeline.compile(m)
         with self._lock:
