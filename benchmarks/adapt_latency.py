@@ -8,6 +8,8 @@ segment's decision (``Recogniser.decide``: features, session statistics, model, 
 timed, without and with ``--adapt online`` (the AdaBN updates on their worker thread, as serve runs
 them). The reference, numpy's ``fft2`` of a 256x256 complex128 array, is timed in the same run
 before and after (median of 200 calls each). Target: the median adapted decision within 1.25x of it.
+The plain path is also timed with the adapter's work (an AdaBN copy compiled for onnxruntime) done
+between its decisions, untimed: what that work costs the next decision through cold caches.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ def main() -> int:
     from waveman.runtime.adapt import OnlineAdapter
     from waveman.runtime.segment import GestureSegmenter, SegmentConfig
     from waveman.runtime.serve import DecisionConfig, Recogniser
+    from waveman.train.adapt import session_batchnorm
 
     torch.set_num_threads(1)
     recs, _ = select(Path(args.data), [float(d) for d in args.distances.split(",")], args.users.split(","))
@@ -73,7 +76,8 @@ def main() -> int:
     pipe = load_pipeline(args.model, threads=1, backend="onnx")
     ref0 = fft2_ms()
     timings = {}
-    for name in ("none", "online"):
+    busy = np.zeros((16, *pipe.spec.shape), np.float32)
+    for name in ("none", "none-busy", "online"):
         adapter = OnlineAdapter(pipe) if name == "online" else None
         rec = Recogniser(pipe, 0.1, cfg, DecisionConfig(), adapter)
         t = []
@@ -83,13 +87,17 @@ def main() -> int:
             t.append((time.perf_counter() - t0) * 1e3)
             if adapter is not None:
                 adapter.wait()  # a segment a second leaves the update its time; it is not on the path timed
+            elif name == "none-busy":  # the same work between decisions as the adapter's, untimed
+                pipe.compile(session_batchnorm(pipe.model, busy, 10.0))
         timings[name] = t
         if adapter is not None:
             adapter.close()
     ref = (ref0 + fft2_ms()) / 2
     rows = ["| decision path | median | p90 | p99 | median / fft2 |", "|---|---|---|---|---|",
             f"| reference: numpy fft2, 256x256 complex128 | {ref:.3f} ms | | | 1.00 |"]
-    for name, label in (("none", "plain (`waveman serve`)"), ("online", "`--adapt online`")):
+    for name, label in (("none", "plain (`waveman serve`)"),
+                        ("none-busy", "plain, after the adapter's work between decisions (cold caches)"),
+                        ("online", "`--adapt online`")):
         t = timings[name]
         rows.append(f"| {label} | {quantile(t, .5):.3f} ms | {quantile(t, .9):.3f} ms | {quantile(t, .99):.3f} ms "
                     f"| {quantile(t, .5) / ref:.2f} |")
