@@ -31,14 +31,15 @@ ENROLL_MIN_REPS = 3
 
 #: Strength of the shrinkage towards the identity, against the *mean* cross-entropy. With the
 #: 3 repetitions of 10 gestures of a typical enrolment (30 rows) it is a Gaussian prior of standard
-#: deviation 1 / sqrt(2 * 30 * l2) = 0.58 on every entry of W - I and b: a bias of a few nats
-#: (one gesture answered as another for this person) is learnt, while the 110 free entries cannot
-#: memorise 30 rows (log-probabilities reach -14, so a loose W moves answers by tens of nats). On
-#: the saved answers of a cross-distance run (mHomeGes, the participants never trained on, 2.55-3 m,
-#: 3 repetitions per gesture drawn 5 times, the other rows scored) l2 = 0.01, 0.03 and 0.1 score
-#: within 0.2 points of each other, 2 points above the model alone; 0.003 and 0.3 score lower.
-#: More repetitions weigh more against the same prior.
-ENROLL_L2 = 0.03
+#: deviation 1 / sqrt(2 * 30 * l2) = 0.13 on every entry of W - I and b: a bias of a few nats (one
+#: gesture answered as another for this person) is still learnt, while the 110 free entries cannot
+#: memorise 30 rows. Measured streamed with ``--adapt online`` on the mHomeGes participants never
+#: trained on, 2.55-3 m (docs/results.md): each enrolled with 3 repetitions per gesture scores
+#: 64.4 / 68.4 / 67.9 % at l2 = 0.03 / 0.3 / 1.0 (64.7 % not enrolled), and a personal bundle of one
+#: of them scores the three others 58.9 / 67.5 / 68.1 % (69.4 % for the base bundle): a loose fit
+#: learns the 30 rows (100 % right on them at 0.03) and costs everyone else. More repetitions weigh
+#: more against the same prior.
+ENROLL_L2 = 1.0
 
 #: Log-probabilities are taken of the answers clipped here (as :meth:`Pipeline.recalibrate` does).
 PROB_FLOOR = 1e-6
