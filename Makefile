@@ -46,7 +46,7 @@ model: $(STAMP)
 # trained on its calibrated twin and on real recordings at 1.2-1.65 m (the adopted real-data recipe; serve it
 # with --adapt online). MHOMEGES is the recordings folder. The participants trained on leave out the
 # cross-distance protocol's held-out ones (U813, U816, U820, U821) and two daily-motion-only ones (U826, U827),
-# on whom the bundle is scored. About 30 minutes on 2 cores.
+# on whom the bundle is scored. About 15 minutes on 2 cores (the training alone: 9 minutes on one core).
 MHOMEGES_TRAIN_USERS := 804,805,806,807,808,809,810,811,812,814,818,819,822,825
 model-mhomeges: $(STAMP)
 	@test -n "$(MHOMEGES)" || { echo "make model-mhomeges: give the recordings folder, MHOMEGES=PATH/mhomeges"; exit 2; }

@@ -291,14 +291,8 @@ class Pipeline:
             if self.session_prior is not None:
                 x = self.new_session(1.0, 1).prepare(x)
             prob = self.probabilities(x)
-            if not np.isfinite(prob).all():
-                bad = ~np.isfinite(prob).all(1)
-                for j in np.flatnonzero(bad):
-                    f = feats[ok[j]]
-                    out[ok[j]] = Prediction(NONE, 0.0, {}, f.user, False, "model output not finite")
             for j, i in enumerate(ok):
-                if out[i] is None:
-                    out[i] = self._answer(prob[j], feats[i])
+                out[i] = self.answer(prob[j], feats[i])
         for i, f in enumerate(feats):
             if out[i] is None:
                 out[i] = Prediction(NONE, 0.0, {}, f.user, False, f.reason)

@@ -1,5 +1,6 @@
 """Unsupervised test-time adaptation to the test sessions (``TrainConfig.adapt``: ``"self-pooled"``,
-``"co-pooled"``).
+``"co-pooled"``; ``"online"`` trains the same session-centred way and stops at steps 1-2, which the
+runtime keeps causally, :mod:`waveman.runtime.adapt`).
 
 A *session* is one person recorded at one place: for mHomeGes, one participant at one distance
 (one folder of the recordings). Much of what differs between the sessions of one data set is

@@ -311,7 +311,7 @@ def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: n
     channel, the mean per-row SNR histogram of the raw inputs; and the class templates, the mean
     session-centred input of each class ``y`` (zeros for a class without rows)."""
     f = raw.spec.features
-    st = f.snr_reference != "none"
+    st = raw.spec.kind == "spectrum" and f.snr_reference != "none"
     hist = raw.x[rows, f.channels.index("ST")].sum(axis=2, dtype=np.float64).mean(0) if st else None
     centred = x[rows] - session_means(x[rows], sessions[rows])
     templates = np.zeros((num_classes, *x.shape[1:]), np.float32)
