@@ -9,7 +9,9 @@ timed, without and with ``--adapt online`` (the AdaBN updates on their worker th
 them). The reference, numpy's ``fft2`` of a 256x256 complex128 array, is timed in the same run
 before and after (median of 200 calls each). Target: the median adapted decision within 1.25x of it.
 The plain path is also timed with the adapter's work (an AdaBN copy compiled for onnxruntime) done
-between its decisions, untimed: what that work costs the next decision through cold caches.
+between its decisions, untimed: what that work costs the next decision through cold caches. The
+adapted path is also timed while a second thread fine-tunes a copy of the model without pause, as
+the adapter's self-training does for a few seconds every 64 segments (its own self-training off).
 """
 
 from __future__ import annotations
@@ -58,10 +60,12 @@ def main() -> int:
     from waveman.evaluate.recording_streams import SEGMENT_PRESET, select
     from waveman.io.sources import open_source
     from waveman.pipeline import load_pipeline
-    from waveman.runtime.adapt import OnlineAdapter
+    import threading
+
+    from waveman.runtime.adapt import AdaptConfig, OnlineAdapter
     from waveman.runtime.segment import GestureSegmenter, SegmentConfig
     from waveman.runtime.serve import DecisionConfig, Recogniser
-    from waveman.train.adapt import session_batchnorm
+    from waveman.train.adapt import fine_tune, session_batchnorm
 
     torch.set_num_threads(1)
     recs, _ = select(Path(args.data), [float(d) for d in args.distances.split(",")], args.users.split(","))
@@ -77,8 +81,23 @@ def main() -> int:
     ref0 = fft2_ms()
     timings = {}
     busy = np.zeros((16, *pipe.spec.shape), np.float32)
-    for name in ("none", "none-busy", "online"):
-        adapter = OnlineAdapter(pipe) if name == "online" else None
+    prior = pipe.session_prior
+    stop = threading.Event()
+
+    def self_training() -> None:  # fine-tuning without pause, as the adapter's worker does while it self-trains
+        x = np.asarray(prior["anchor_inputs"], np.float32)
+        while not stop.is_set():
+            fine_tune(pipe.model, x, prior["anchor_labels"], lr=5e-4, epochs=1)
+
+    for name in ("none", "none-busy", "online", "online-training"):
+        adapter = None
+        if name.startswith("online"):
+            adapter = OnlineAdapter(pipe, AdaptConfig(self_train_every=0) if name == "online-training" else None)
+        trainer = threading.Thread(target=self_training, daemon=True) if name == "online-training" else None
+        if trainer is not None:
+            if prior.get("anchor_inputs") is None:
+                continue
+            trainer.start()
         rec = Recogniser(pipe, 0.1, cfg, DecisionConfig(), adapter)
         t = []
         for s in segments:
@@ -90,6 +109,9 @@ def main() -> int:
             elif name == "none-busy":  # the same work between decisions as the adapter's, untimed
                 pipe.compile(session_batchnorm(pipe.model, busy, 10.0))
         timings[name] = t
+        if trainer is not None:
+            stop.set()
+            trainer.join()
         if adapter is not None:
             adapter.close()
     ref = (ref0 + fft2_ms()) / 2
@@ -97,14 +119,17 @@ def main() -> int:
             f"| reference: numpy fft2, 256x256 complex128 | {ref:.3f} ms | | | 1.00 |"]
     for name, label in (("none", "plain (`waveman serve`)"),
                         ("none-busy", "plain, after the adapter's work between decisions (cold caches)"),
-                        ("online", "`--adapt online`")):
+                        ("online", "`--adapt online`"),
+                        ("online-training", "`--adapt online`, while the worker self-trains")):
+        if name not in timings:
+            continue
         t = timings[name]
         rows.append(f"| {label} | {quantile(t, .5):.3f} ms | {quantile(t, .9):.3f} ms | {quantile(t, .99):.3f} ms "
                     f"| {quantile(t, .5) / ref:.2f} |")
     body = (f"{len(segments)} segments of {len(recs)} recordings (participants {args.users}, distances "
             f"{args.distances} m), model `{Path(args.model).name}` ({pipe!r}), one thread. A decision: features "
-            "(alignment, spectrograms), the session's statistics, the model, rejection; AdaBN runs after it on the "
-            "adapter's worker thread.\n\n" + "\n".join(rows) + "\n\nTarget: the adapted median within 1.25x of "
+            "(alignment, spectrograms), the session's statistics, the model, rejection; AdaBN and self-training run "
+            "after it on the adapter's worker thread.\n\n" + "\n".join(rows) + "\n\nTarget: the adapted median within 1.25x of "
             f"the fft2: {'met' if quantile(timings['online'], .5) <= 1.25 * ref else 'not met'}.")
     if args.record:
         record("adapt-latency", "Online runtime: decision latency with session adaptation",

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from waveman.evaluate.recording_streams import evaluate_recording_streams
 from waveman.io import mhomeges
+from waveman.io.import_cli import ServedCut
 from waveman.pipeline import Pipeline
 from waveman.train.enroll import enroll
 
@@ -29,8 +30,11 @@ ap.add_argument("--out", required=True)
 a = ap.parse_args()
 recs = [r for r in mhomeges.scan(a.data) if r.user == a.user and abs(r.distance_m - a.distance) < 1e-6]
 instances, labels = [], []
-for r in recs:
-    for frames in mhomeges.split_repetitions(mhomeges.read_recording(r.path))[:-1][:a.k]:
+for r in recs:  # the first K repetitions, as the runtime cuts them (one segment each)
+    first = {}
+    for i, frames in ServedCut().repetitions(r):
+        first.setdefault(i, frames)
+    for frames in list(first.values())[:a.k]:
         instances.append(frames)
         labels.append(r.gesture)
 out = Path(a.out)

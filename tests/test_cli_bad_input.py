@@ -134,6 +134,7 @@ CASES = [
     # dashboard, collect
     ("dashboard --source replay:@missing.h5", "missing.h5"),
     ("dashboard --source replay:@text.txt", "not a readable HDF5"),
+    ("dashboard --source replay:@tiny.h5 --adapt online", "reads absolute inputs"),
     pytest.param("dashboard --source replay:@tiny.h5 --model @text.txt", "text.txt"),
     ("collect --source replay:@missing.h5 --out @c.h5", "missing.h5"),
     ("collect --source replay:@tiny.h5 --out @dir", "dir"),

@@ -16,7 +16,9 @@ read back with ``torch.load(weights_only=True)``, so loading never runs arbitrar
     session_prior_state (optional) a model trained on session-referenced inputs (``train.adapt="online"``):
                       ``mean_input`` (C, H, T), the mean referenced training input, and ``snr_histogram`` (H,)
                       with an ST channel, the mean raw SNR histogram, and ``class_means`` (K, C, H, T), the
-                      class templates (:class:`~waveman.features.session.RunningSession`)
+                      class templates (:class:`~waveman.features.session.RunningSession`); optionally
+                      ``anchor_inputs`` (N, C, H, T) float16 session-centred training rows and ``anchor_labels``
+                      (N,), the labelled anchors of the runtime's self-training (:mod:`waveman.runtime.adapt`)
     calibration_state (optional) a personal recalibration of the answers (``waveman enroll``): ``weight`` (K, K)
                       and ``bias`` (K,), p' = softmax(weight @ log p + bias), and for an adaptive bundle
                       ``session_mean`` (C, H, T), the person's session mean; calibration_json says whose
@@ -128,9 +130,18 @@ class Pipeline:
             if cm is not None and np.shape(cm) != (len(classes), *spec.shape):
                 raise ValueError(f"session prior: class means of shape {np.shape(cm)}, expected "
                                  f"({len(classes)}, {', '.join(map(str, spec.shape))})")
+            ax, ay = session_prior.get("anchor_inputs"), session_prior.get("anchor_labels")
+            if (ax is None) != (ay is None) or (ax is not None and (
+                    np.shape(ax)[1:] != tuple(spec.shape) or np.shape(ay) != (len(ax),)
+                    or not ((0 <= np.asarray(ay)) & (np.asarray(ay) < len(classes))).all())):
+                raise ValueError(f"session prior: anchors of shape {None if ax is None else np.shape(ax)} with labels "
+                                 f"{None if ay is None else np.shape(ay)}, expected (N, {', '.join(map(str, spec.shape))})"
+                                 f" and (N,) class indexes below {len(classes)}")
             self.session_prior = {"mean_input": mean,
                                   "snr_histogram": np.asarray(hist, np.float64) if st else None,
-                                  "class_means": None if cm is None else np.asarray(cm, np.float32)}
+                                  "class_means": None if cm is None else np.asarray(cm, np.float32),
+                                  "anchor_inputs": None if ax is None else np.asarray(ax, np.float16),
+                                  "anchor_labels": None if ay is None else np.asarray(ay, np.int64)}
         self.calibration = None
         if calibration is not None:
             w, b = np.asarray(calibration["weight"], np.float64), np.asarray(calibration["bias"], np.float64)

@@ -147,3 +147,27 @@ def test_dashboard_bad_view_settings_name_the_option(replay, tmp_path, capsys, a
                  *argv]) == 2
     err = capsys.readouterr().err
     assert err == f"waveman dashboard: error: {message}\n", err
+
+
+def test_dashboard_adapt_online_gives_every_recogniser_one_adapter(replay, tmp_path, monkeypatch):
+    """`waveman dashboard --adapt online`: the recognisers of every (re)started source share one online
+    adapter, so a person's sessions outlive a restart; it is closed with the dashboard."""
+    import numpy as np
+
+    import waveman.dashboard.cli as dcli
+    from waveman.cli import build_parser
+
+    class Adaptive:  # what OnlineAdapter reads of an adaptive bundle
+        adaptive, frame_period_s, model, session_prior = True, None, None, {"anchor_inputs": None}
+
+    monkeypatch.setattr(dcli, "load_pipeline", lambda model, threads=1, backend="onnx": Adaptive())
+    args = build_parser().parse_args(["dashboard", "--source", f"replay:{replay}", "--fast", "--adapt", "online",
+                                      "--port", str(free_port()), "--record-dir", str(tmp_path)])
+    dash, cleanup = dcli.build_dashboard(args)
+    try:
+        a, b = dash.recogniser_factory(), dash.recogniser_factory()
+        assert a is not b and a.adapter is b.adapter and a.adapter is not None
+        assert a.adapter.pipeline is not None and not a.adapter.self_training
+        assert np.isfinite(a.adapter.config.radius_m)
+    finally:
+        cleanup()

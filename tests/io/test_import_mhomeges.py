@@ -54,14 +54,17 @@ def _run(argv, capsys):
 
 
 def _expected_segments(src: Path, kind: str = "gesture") -> list[list[int]]:
-    """Frame indices of the segments the reader keeps: of a gesture file all but its last; of a
-    daily-motion file the segments serve's segmenter gives the model (``--segment mhomeges``)."""
-    if kind == "gesture":
-        return [[f.frame_index for f in r] for r in mh.split_repetitions(mh.read_recording(src))[:-1]]
+    """Frame indices of the segments the reader keeps: the segments serve's segmenter gives the model
+    (``--segment mhomeges``); of a gesture file only those overlapping exactly one of its repetitions
+    (runs of frames between pauses) but the last."""
     with open_source(f"mhomeges:{src}", realtime=False) as s:
         seg = GestureSegmenter(SegmentConfig.preset("mhomeges"), s.frame_period_s)
         cut = [x for f, _ in s.frames_with_truth() for x in seg.push(f)] + seg.flush()
-    return [[f.frame_index for f in x.frames] for x in cut if x.reason != "too_long"]
+    served = [[f.frame_index for f in x.frames] for x in cut if x.reason != "too_long"]
+    if kind != "gesture":
+        return served
+    reps = [(r[0].frame_index, r[-1].frame_index) for r in mh.split_repetitions(mh.read_recording(src))[:-1]]
+    return [f for f in served if sum(a <= f[-1] and b >= f[0] for a, b in reps) == 1]
 
 
 def test_rows_are_what_the_files_say(folder, capsys):
@@ -100,7 +103,7 @@ def test_rows_are_what_the_files_say(folder, capsys):
     assert len(ds) == n_total == 8 + n_reject and n_reject >= 2
     assert sorted(set(meta["label"][meta["kind"] == "reject"])) == ["none"]
     assert f"8 gesture and {n_reject} reject samples of 4 participants at 3 positions" in stdout
-    assert ds.attrs["daily_cut"].startswith("runtime segmenter")
+    assert ds.attrs["cut"].startswith("runtime segmenter")
 
 
 def test_selection_options(folder, capsys):

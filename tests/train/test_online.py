@@ -14,7 +14,7 @@ from waveman.features.align import UserPosition
 from waveman.labels import NONE
 from waveman.pipeline import Pipeline
 from waveman.runtime.adapt import AdaptConfig, OnlineAdapter
-from waveman.train.adapt import session_batchnorm
+from waveman.train.adapt import ONLINE_ANCHORS, session_batchnorm
 from waveman.train.config import TrainConfig
 from waveman.train.fit import fit
 
@@ -107,10 +107,17 @@ def test_an_online_model_makes_a_bundle_with_its_session_prior(online, features,
     cm = pipe.session_prior["class_means"]  # the classes' session-centred means: they sum to about zero
     assert cm.shape == (len(pipe.classes), *features.x.shape[1:])
     assert np.abs(cm.mean(0)).max() < 0.5 * np.abs(cm).max()
+    ax, ay = pipe.session_prior["anchor_inputs"], pipe.session_prior["anchor_labels"]
+    assert ax.dtype == np.float16 and len(ax) == min(ONLINE_ANCHORS, len(res.train_idx)) == len(ay)
+    labels = np.array([pipe.classes.index(str(v)) for v in features.labels[res.train_idx]])
+    assert set(ay) == set(labels)  # every class the model learnt has anchors
     back = Pipeline.load(pipe.save(tmp_path / "m.wvm"))
     assert back.adaptive and back.session_prior["snr_histogram"] is None
-    for k in ("mean_input", "class_means"):
+    for k in ("mean_input", "class_means", "anchor_inputs", "anchor_labels"):
         np.testing.assert_array_equal(back.session_prior[k], pipe.session_prior[k])
+    with pytest.raises(ValueError, match="anchors"):
+        Pipeline(pipe.spec, pipe.model, pipe.classes,
+                 session_prior={**pipe.session_prior, "anchor_labels": ay + len(pipe.classes)})
     # served without adaptation it answers with the training statistics: the model's own input
     x = features.x[rows[:20]] - pipe.session_prior["mean_input"]
     np.testing.assert_allclose(back.probabilities(x), pipe.probabilities(x), atol=1e-5)
@@ -202,6 +209,63 @@ def test_adabn_runs_off_the_decision_path(online, features):
     for (k, v), w in zip(s.model.state_dict().items(), want.state_dict().values()):
         if "running" in k:
             np.testing.assert_allclose(v.numpy(), w.numpy(), rtol=1e-5, atol=1e-6)
+    ad.close()
+
+
+def _answers(pipe, model, x):
+    return pipe.probabilities(x, model=model, calibrate=False).argmax(1)
+
+
+def test_self_training_fits_a_new_session_off_the_path_and_keeps_the_anchors(online, features, split):
+    """Every ``self_train_every`` usable segments a copy of the model is fine-tuned on the sessions'
+    confident answers and the bundle's anchors: the sessions' AdaBN copies are then made from it, it
+    still answers the anchors (no drift) and it follows the new session at least as well as AdaBN
+    on the trained model."""
+    res, sess = online
+    pipe = _served(res.pipeline())
+    rows = split[1][features.usable[split[1]]]  # positions the model never trained on
+    rows = np.random.default_rng(0).permutation(rows)[:48]
+    gain = 0.6 * features.x[rows] + 0.05  # a weaker link and a floor: what centring and AdaBN are for
+    ad = OnlineAdapter(pipe, AdaptConfig(self_train_every=24, self_train_pool=48, prior_rows=1.0),
+                       synchronous=True)
+    assert ad.self_training and ad.base is pipe.model
+    for i, x in enumerate(gain):
+        ad.predict(_Given(x, _user(0.0, 2.0)))
+        assert ad.self_trained == (i + 1) // 24
+    s = next(iter(ad.sessions.values()))
+    assert ad.base is not pipe.model and s.model is not None
+    want = session_batchnorm(ad.base, s.stats.prepared_inputs(), 1.0)  # the session's copy: AdaBN of the tuned one
+    for (k, v), w in zip(s.model.state_dict().items(), want.state_dict().values()):
+        np.testing.assert_allclose(v.numpy(), w.numpy(), rtol=1e-5, atol=1e-6)
+    ax = pipe.session_prior["anchor_inputs"].astype(np.float32)
+    ay = pipe.session_prior["anchor_labels"]
+    before, after = ((_answers(pipe, m, ax) == ay).mean() for m in (pipe.model, ad.base))
+    assert after >= before - 0.05, (before, after)
+    y = np.array([pipe.classes.index(str(v)) for v in features.labels[rows]])
+    x = s.stats.prepared_inputs()
+    adabn = (_answers(pipe, session_batchnorm(pipe.model, x, 1.0), x) == y[-len(x):]).mean()
+    tuned = (_answers(pipe, s.model, x) == y[-len(x):]).mean()
+    assert tuned >= adabn - 0.05, (adabn, tuned)
+    assert len(ad.memory) <= 48
+    # a bundle without anchors (made before them) adapts without self-training
+    old = Pipeline(pipe.spec, pipe.model, pipe.classes,
+                   session_prior={k: v for k, v in pipe.session_prior.items() if not k.startswith("anchor")})
+    assert not OnlineAdapter(old).self_training
+    assert not OnlineAdapter(pipe, AdaptConfig(self_train_every=0)).self_training
+    with pytest.raises(Exception, match="self_train_every"):
+        AdaptConfig(self_train_every=-1)
+
+
+def test_self_training_runs_on_the_worker_thread(online, features):
+    res, _ = online
+    pipe = _served(res.pipeline())
+    rows = np.flatnonzero(features.usable)[:16]
+    ad = OnlineAdapter(pipe, AdaptConfig(self_train_every=8, adabn_min_rows=2, prior_rows=1.0))
+    for r in rows:
+        ad.predict(_Given(features.x[r], _user(0.0, 2.0)))
+    ad.wait()
+    assert ad.self_trained == 2 and ad.base is not pipe.model
+    assert ad._worker is not None and ad._worker.is_alive()
     ad.close()
 
 

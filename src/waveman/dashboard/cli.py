@@ -15,6 +15,7 @@ from ..configio import ConfigError
 from ..io.dataset import open_dataset
 from ..io.sources import open_source
 from ..pipeline import load_pipeline
+from ..runtime.adapt import OnlineAdapter
 from ..radar.config import RadarConfig
 from ..robot.protocol import Sender, load_key, parse_address
 from ..ros2 import options as ros2_options
@@ -54,6 +55,9 @@ def register(subparsers) -> None:
     p.add_argument("--threshold", type=float, default=0.5, help="confidence threshold (as waveman serve)")
     p.add_argument("--cooldown-s", type=float, default=1.0, help="the same gesture is not accepted twice within this")
     p.add_argument("--threads", type=int, default=1, help="inference threads")
+    p.add_argument("--adapt", choices=("none", "online"), default="none",
+                   help="online: session adaptation as `waveman serve --adapt online` runs it (a bundle trained "
+                        "with `waveman train --recipe real`); default none")
     p.add_argument("--udp", default=None, metavar="HOST:PORT",
                    help="also send accepted gestures (signed UDP, as waveman serve) to this robot bridge")
     p.add_argument("--key-file", help="shared key for --udp (else $WAVEMAN_KEY)")
@@ -155,10 +159,12 @@ def build_dashboard(args):
     domain = ros2_options.domain(args)
     ros2_options.check_record(args.record)
     robot = robot_state_reader(*parse_address(args.robot)) if args.robot else None
-    pipeline = recogniser_factory = None
+    pipeline = recogniser_factory = adapter = None
     if not args.no_model:
         pipeline = load_pipeline(args.model, args.threads)
         decision = DecisionConfig(confidence_threshold=args.threshold, cooldown_s=args.cooldown_s)
+        if args.adapt == "online":  # one adapter for the dashboard's life: a restarted source keeps its sessions
+            adapter = OnlineAdapter(pipeline)  # refuses a bundle of absolute inputs
     sender = None
     if args.udp:
         sender = Sender(parse_address(args.udp), load_key(args.key_file), insecure=args.insecure)
@@ -166,7 +172,7 @@ def build_dashboard(args):
     new_segmenter = segmenter_factory(args, source)
     if pipeline is not None:
         seg = new_segmenter().config
-        recogniser_factory = lambda: Recogniser(pipeline, source.frame_period_s, seg, decision)  # noqa: E731
+        recogniser_factory = lambda: Recogniser(pipeline, source.frame_period_s, seg, decision, adapter)  # noqa: E731
     radar, radar_dict, height_m = source_radar(args.source, source)
     features = FeatureView.for_pipeline(pipeline)
     outputs = open_outputs(ros2_domain=domain, record=args.record, frame_period_s=source.frame_period_s,
@@ -185,6 +191,8 @@ def build_dashboard(args):
 
     def cleanup() -> None:
         source.close()
+        if adapter is not None:
+            adapter.close()
         if sender is not None:
             sender.close()
         if outputs is not None:  # after the source thread ended: it writes to them

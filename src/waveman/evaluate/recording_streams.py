@@ -41,6 +41,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 import numpy as np
 
 from ..io import mhomeges
+from ..io.import_cli import ServedCut
 from ..io.sources import open_source
 from ..pipeline import load_pipeline
 from ..progress import bar
@@ -228,18 +229,22 @@ def select(data: Path, distances: Sequence[float] | None, users: Sequence[str] |
 
 def _enrol(pipeline, recs: Sequence[mhomeges.Recording], k: int, gestures: Sequence[str], user: str):
     """(personal pipeline, {file: repetition indexes taken}, summary) of one participant enrolled with
-    their first ``k`` repetitions of each gesture, from ``recs`` in order (each file's last segment
-    is never taken). A participant who lacks them keeps the base pipeline; the summary says why."""
+    their first ``k`` usable repetitions of each gesture, from ``recs`` in order, each as the segment the
+    runtime cuts from it (:class:`~waveman.io.import_cli.ServedCut`, as ``waveman collect`` records
+    them; each file's last segment is never taken). A participant who lacks them keeps the base
+    pipeline; the summary says why."""
     instances, labels, taken = [], [], {}
+    cut = ServedCut()
     for g in gestures:
         need = k
         for r in (r for r in recs if r.gesture == g):
-            reps = mhomeges.split_repetitions(mhomeges.read_recording(r.path))[:-1]
-            for i, frames in enumerate(reps[:need]):
-                instances.append(frames)
-                labels.append(g)
-                taken.setdefault(r.path, set()).add(i)
-            need -= min(need, len(reps))
+            for i, frames in cut.repetitions(r):
+                # one segment per repetition; one the model cannot read would be recorded again
+                if need and i not in taken.get(r.path, set()) and pipeline.featurize(frames).usable:
+                    instances.append(frames)
+                    labels.append(g)
+                    taken.setdefault(r.path, set()).add(i)
+                    need -= 1
             if not need:
                 break
     try:

@@ -243,9 +243,9 @@ def recording_samples(rec: Recording, gap_frames: int = 10, min_frames: int = 5,
     (the person stood straight in front of the radar, so ``azimuth_deg = elevation_deg = 0`` are
     nominal too, not measured), ``fidelity = "real"``.
 
-    A daily-motion file (``rec.kind == "reject"``) is cut the same way, or into ``segments`` when
-    given (lists of frames, e.g. the runtime's own segments); its segments are reject motions
-    (:func:`scan_daily`).
+    ``segments``: the recording's samples as lists of frames (e.g. the runtime's own segments), in
+    place of the cut at gaps. A daily-motion file's samples (``rec.kind == "reject"``) are reject
+    motions (:func:`scan_daily`).
     """
     if segments is not None:
         reps = list(segments)
@@ -383,7 +383,7 @@ def check_out_path(out_path: str | Path, overwrite: bool = False) -> Path:
 def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] | None = None,
             users: Iterable[str] | None = None, gestures: Iterable[str] | None = None, reject: bool = True,
             gap_frames: int = 10, min_frames: int = 5, drop_trailing: bool = True, progress: bool = True,
-            overwrite: bool = True, daily_cut: Callable[[Path], list] | None = None) -> Path:
+            overwrite: bool = True, cut: Callable[[Recording], list] | None = None) -> Path:
     """Write the selected recordings as a WaveMan HDF5 dataset (readable by ``open_dataset``).
 
     The output path and the selection (:func:`select_recordings`) are checked before any recording
@@ -405,17 +405,17 @@ def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] |
         Draw a progress bar over the files.
     overwrite
         Replace an existing ``out_path``; otherwise it is an error.
-    daily_cut
-        Cuts a daily-motion file (its path) into reject motions (lists of frames); default: at its
-        gaps, as the gesture files are cut.
+    cut
+        Cuts a recording into its samples (lists of frames), e.g. into the runtime's own segments;
+        default: at its gaps (:func:`split_repetitions`, the last segment left out as ``drop_trailing``
+        says). Its ``name`` is kept in the file's ``cut`` attribute.
     """
     out_path = check_out_path(out_path, overwrite)
     recs = select_recordings(root, distances=distances, users=users, gestures=gestures, reject=reject)
     samples: list[Sample] = []
     for rec in bar(recs, progress, desc="mHomeGes", unit="file"):
-        cut = daily_cut(rec.path) if daily_cut is not None and rec.kind == "reject" else None
         samples.extend(recording_samples(rec, gap_frames=gap_frames, min_frames=min_frames,
-                                         drop_trailing=drop_trailing, segments=cut))
+                                         drop_trailing=drop_trailing, segments=None if cut is None else cut(rec)))
     if not samples:
         raise MHomeGesError(f"{root}: the {len(recs)} selected recordings hold no segment of >= {min_frames} frames"
                             + (" besides their last one, which is left out" if drop_trailing else ""))
@@ -423,4 +423,4 @@ def convert(root: str | Path, out_path: str | Path, distances: Iterable[float] |
                          attrs={"source": "mHomeGes", "root": str(root), "gestures": list(GESTURES),
                                 "frame_period_s": FRAME_PERIOD_S, "drop_trailing": bool(drop_trailing),
                                 "gap_frames": int(gap_frames), "min_frames": int(min_frames),
-                                "daily_cut": "gaps" if daily_cut is None else getattr(daily_cut, "name", "custom")})
+                                "cut": "gaps" if cut is None else getattr(cut, "name", "custom")})

@@ -24,12 +24,18 @@ come from the whole session; here they are kept causally:
   right after the decision instead: what happens when it finishes before the next segment comes,
   which a segment rate of about one a second leaves ample time for; the evaluation uses it, so its
   figures do not depend on thread timing.
+- **Self-training off the decision path.** Every :attr:`AdaptConfig.self_train_every` usable
+  segments the worker fine-tunes a copy of the trained model on the sessions' confident answers and
+  the bundle's labelled anchors (:meth:`OnlineAdapter._self_train`); every session's AdaBN copy is
+  then made from it. The offline recipe's pooled self-training (:mod:`waveman.train.adapt`, step 3)
+  on what the robot has seen so far, without its class balancing.
 - **What enters a session.** Every segment the model can read (usable and not over-long; the
   recogniser drops over-long ones before the model) enters its session's statistics, whatever the
   answer, as every row of a session enters them offline. An answer cannot gate it: a session far
   from the training statistics is answered with the reject class until it has adapted.
 
-Memory is bounded: ``max_sessions * capacity`` inputs and ``max_sessions`` model copies.
+Memory is bounded: ``max_sessions * capacity`` inputs, ``self_train_pool`` more for self-training,
+``max_sessions`` model copies and one self-trained one.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from __future__ import annotations
 import math
 import queue
 import threading
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,7 +52,14 @@ import numpy as np
 from ..configio import ConfigError
 from ..features.session import RunningSession
 from ..labels import NONE
-from ..train.adapt import session_batchnorm
+from ..train.adapt import SELF_TRAIN_LR_SCALE, self_train_pooled, session_batchnorm
+
+#: The runtime's self-training (:attr:`AdaptConfig.self_train_every`): the share of each answered
+#: class kept as pseudo-labels (the most confident) and the fine-tuning epochs of each of its two
+#: rounds, the offline recipe's (``--self-train-keep 0.8 --self-train-epochs 8``).
+SELF_TRAIN_KEEP = 0.8
+SELF_TRAIN_EPOCHS = 8
+_SELF_TRAIN = object()  # the worker's self-training job
 
 
 @dataclass(frozen=True)
@@ -64,13 +77,20 @@ class AdaptConfig:
     class_templates: bool = True
     #: AdaBN starts once a session has remembered this many inputs.
     adabn_min_rows: int = 4
+    #: Self-training: every this many usable segments (0: never), a copy of the model is fine-tuned
+    #: off the decision path on the confident answers of the last :attr:`self_train_pool` segments
+    #: of every session, with the bundle's labelled anchors. Needs a bundle with anchors.
+    self_train_every: int = 64
+    self_train_pool: int = 512
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and self.radius_m > 0):
             raise ConfigError(f"adapt.radius_m: must be > 0, got {self.radius_m}")
-        for k in ("max_sessions", "capacity", "adabn_min_rows"):
+        for k in ("max_sessions", "capacity", "adabn_min_rows", "self_train_pool"):
             if not isinstance(getattr(self, k), int) or getattr(self, k) < 1:
                 raise ConfigError(f"adapt.{k}: must be an integer >= 1, got {getattr(self, k)!r}")
+        if not isinstance(self.self_train_every, int) or self.self_train_every < 0:
+            raise ConfigError(f"adapt.self_train_every: must be an integer >= 0, got {self.self_train_every!r}")
         if not (math.isfinite(self.prior_rows) and self.prior_rows > 0):
             raise ConfigError(f"adapt.prior_rows: must be > 0, got {self.prior_rows}")
 
@@ -95,6 +115,15 @@ class OnlineAdapter:
                              "statistics); train one with `waveman train --recipe real`, or serve without --adapt")
         self.pipeline, self.config, self.synchronous = pipeline, config or AdaptConfig(), synchronous
         self.sessions: OrderedDict[int, Session] = OrderedDict()
+        #: What every session's AdaBN copy starts from: the trained model, then the self-trained copy.
+        self.base = pipeline.model
+        prior = pipeline.session_prior
+        self._anchors = None if prior.get("anchor_inputs") is None else (
+            np.asarray(prior["anchor_inputs"], np.float32), np.asarray(prior["anchor_labels"], np.int64))
+        #: (session index, raw input) of the last usable segments, for self-training
+        self.memory: deque = deque(maxlen=self.config.self_train_pool)
+        self.self_trained = 0  # self-training rounds done
+        self._usable = 0
         self._next = 0
         self._lock = threading.Lock()
         self._queue: queue.Queue | None = None
@@ -149,8 +178,18 @@ class OnlineAdapter:
                 if f.user is not None:  # the running mean of the session's places
                     here = np.array([float(f.user.x), float(f.user.y)])
                     s.position = s.position + (here - s.position) / s.decisions
+                if self.self_training:
+                    self.memory.append((s.index, f.x))
+                self._usable += 1
             self._schedule(s)
+            if self.self_training and self._usable % self.config.self_train_every == 0:
+                self._submit(_SELF_TRAIN)
         return answer
+
+    @property
+    def self_training(self) -> bool:
+        """Whether the adapter self-trains: :attr:`AdaptConfig.self_train_every` > 0 and a bundle with anchors."""
+        return self.config.self_train_every > 0 and self._anchors is not None
 
     def _personal(self, s: Session) -> bool:
         """Whether session ``s`` is the enrolled person's, for a personal bundle: its mean input is
@@ -170,21 +209,61 @@ class OnlineAdapter:
     def _schedule(self, s: Session) -> None:
         if not (self.config.adabn or s.stats.class_means is not None) or len(s.stats) < self.config.adabn_min_rows:
             return
+        self._submit(s)
+
+    def _submit(self, job) -> None:
+        """Run ``job`` (a session to update, or self-training) now when synchronous, else on the worker."""
         if self.synchronous:
-            self._update(s)
+            self._do(job)
             return
         if self._worker is None:
             self._queue = queue.Queue()
             self._worker = threading.Thread(target=self._run, name="waveman-adapt", daemon=True)
             self._worker.start()
-        self._queue.put(s)
+        self._queue.put(job)
+
+    def _do(self, job) -> None:
+        if job is _SELF_TRAIN:
+            self._self_train()
+        else:
+            self._update(job)
+
+    def _self_train(self) -> None:
+        """Fine-tune a copy of the trained model on the remembered segments of every live session, each
+        prepared with its session's statistics, labelled by the current copy (AdaBN on the session), the
+        most confident :data:`SELF_TRAIN_KEEP` of each answered class kept, together with the anchors;
+        two rounds (:func:`~waveman.train.adapt.self_train_pooled`, not class-balanced: a stream need not
+        show the gestures evenly). Every session's AdaBN copy is then made from it."""
+        with self._lock:
+            groups: dict[int, list[np.ndarray]] = {}
+            for i, x in self.memory:
+                if i in self.sessions:
+                    groups.setdefault(i, []).append(x)
+            xs = [self.sessions[i].stats.prepare(np.stack(v)) for i, v in groups.items()]
+            live = list(self.sessions.values())
+        if not xs:
+            return
+        train = self.pipeline.metadata.get("train", {}) if isinstance(self.pipeline.metadata, dict) else {}
+        ax, ay = self._anchors
+        self.base = self_train_pooled(self.pipeline.model, xs, ax, ay,
+                                      lr=float(train.get("lr", 1e-3)) * SELF_TRAIN_LR_SCALE,
+                                      batch_size=int(train.get("batch_size", 64)),
+                                      label_smoothing=float(train.get("label_smoothing", 0.0)),
+                                      epochs=SELF_TRAIN_EPOCHS, keep=SELF_TRAIN_KEEP, seed=self.self_trained,
+                                      balance=False)
+        self.self_trained += 1
+        for s in live:
+            if len(s.stats) >= self.config.adabn_min_rows:
+                self._update(s)
 
     def _update(self, s: Session) -> None:
         """AdaBN on the session's remembered inputs; with class templates, the inputs answered again
         with the new statistics (one batched pass) so each counts as the class it now looks like."""
         with self._lock:
             x, seen = s.stats.prepared_inputs(), s.decisions
-        m = session_batchnorm(self.pipeline.model, x, self.config.prior_rows) if self.config.adabn else None
+        trained = self.base is self.pipeline.model
+        m = session_batchnorm(self.base, x, self.config.prior_rows) if self.config.adabn else \
+            None if trained else self.base
         labels = None
         if s.stats.class_means is not None:
             labels = self.pipeline.probabilities(x, model=m, calibrate=False).argmax(axis=1).tolist()
@@ -201,12 +280,12 @@ class OnlineAdapter:
             try:
                 if s is None:
                     return
-                self._update(s)
+                self._do(s)
             finally:
                 self._queue.task_done()
 
     def wait(self) -> None:
-        """Block until the queued AdaBN updates are done (tests, orderly shutdown)."""
+        """Block until the queued updates and self-training are done (tests, orderly shutdown)."""
         if self._queue is not None:
             self._queue.join()
 

@@ -44,7 +44,8 @@ def register(subparsers) -> None:
                    help="segmentation: a preset (default, mhomeges) or a TOML file of SegmentConfig fields")
     p.add_argument("--adapt", choices=("none", "online"), default="none",
                    help="online: answer each person at each place with the statistics of what that session has "
-                        "shown so far (a bundle trained with `waveman train --recipe real`); default none")
+                        "shown so far, and self-train a copy of the model on the sessions' answers in the "
+                        "background (a bundle trained with `waveman train --recipe real`); default none")
     p.add_argument("--threshold", type=float, default=0.5, help="confidence threshold (default 0.5)")
     p.add_argument("--cooldown-s", type=float, default=1.0, help="the same gesture is not sent twice within this")
     p.add_argument("--seed", type=int, help="seed of a sim: source")

@@ -71,6 +71,9 @@ SELF_TRAIN_ANCHORS = 2000
 SELF_TRAIN_LR_SCALE = 0.5
 #: Rounds of pooled self-training: each labels with the previous round's copy.
 SELF_TRAIN_ROUNDS = 2
+#: The labelled training rows an adaptive bundle keeps for the runtime's self-training
+#: (``session_prior``'s anchors, :mod:`waveman.runtime.adapt`).
+ONLINE_ANCHORS = 500
 
 
 def session_ids(sessions: Sequence, n: int) -> np.ndarray:
@@ -167,11 +170,13 @@ def confident_pseudo_labels(q: np.ndarray, keep: float = SELF_TRAIN_KEEP) -> tup
 
 
 def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TRAIN_KEEP,
-                          device: str = "cpu", prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          device: str = "cpu", prior: np.ndarray | None = None,
+                          balance: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(rows, labels) of one session ``x``: ``model``'s AdaBN answers, made class-balanced, the
     ``keep`` share of each class kept; empty for a session with fewer rows than two per class.
     ``prior`` (rows of ``x``, classes): a teacher's probabilities, multiplied in before balancing
-    (co-training)."""
+    (co-training). ``balance=False``: the answers as they are (a causal stream, whose gestures need
+    not come evenly), from two rows on."""
     none = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if len(x) < 2:
         return none
@@ -184,6 +189,8 @@ def session_pseudo_labels(model: nn.Module, x: np.ndarray, keep: float = SELF_TR
             raise ValueError(f"session_pseudo_labels: prior has shape {prior.shape}, the answers {prob.shape}")
         prob = prob * np.clip(prior, 1e-6, None)
         prob /= prob.sum(1, keepdims=True)
+    if not balance:
+        return confident_pseudo_labels(prob, keep)
     return none if len(x) < 2 * prob.shape[1] else confident_pseudo_labels(balanced_assignment(prob), keep)
 
 
@@ -215,7 +222,8 @@ def fine_tune(model: nn.Module, x: np.ndarray, y: np.ndarray, *, lr: float, batc
 def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x: np.ndarray, anchor_y: np.ndarray,
                       *, lr: float, rounds: int = SELF_TRAIN_ROUNDS, batch_size: int = 64, label_smoothing: float = 0.0,
                       epochs: int = SELF_TRAIN_EPOCHS, keep: float = SELF_TRAIN_KEEP, seed: int = 0,
-                      device: str = "cpu", priors: Sequence[np.ndarray] | None = None) -> nn.Module:
+                      device: str = "cpu", priors: Sequence[np.ndarray] | None = None,
+                      balance: bool = True) -> nn.Module:
     """One copy of ``model`` fitted to every test session at once (``adapt="self-pooled"``).
 
     Each round takes every session's balanced, confident pseudo-labels (from that session's AdaBN
@@ -225,6 +233,7 @@ def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x
     a few dozen: the copy learns what the new participants share, not one session's quirks.
     ``priors`` (one per session, ``adapt="co-pooled"``): a teacher's probabilities of the session's
     rows, multiplied into every round's answers before the pseudo-labels are drawn.
+    ``balance``: :func:`session_pseudo_labels`' (False for the runtime's causal self-training).
     """
     if priors is not None and len(priors) != len(sessions):
         raise ValueError(f"self_train_pooled: {len(priors)} priors for {len(sessions)} sessions")
@@ -232,7 +241,7 @@ def self_train_pooled(model: nn.Module, sessions: Sequence[np.ndarray], anchor_x
     for r in range(rounds):
         xs, ys = [anchor_x], [np.asarray(anchor_y, np.int64)]
         for k, x in enumerate(sessions):
-            rows, lab = session_pseudo_labels(cur, x, keep, device, None if priors is None else priors[k])
+            rows, lab = session_pseudo_labels(cur, x, keep, device, None if priors is None else priors[k], balance)
             xs.append(x[rows])
             ys.append(lab.astype(np.int64))
         cur = fine_tune(model, np.concatenate(xs), np.concatenate(ys), lr=lr, batch_size=batch_size,

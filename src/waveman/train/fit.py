@@ -36,7 +36,7 @@ from ..models.enhancer import Enhancer
 from ..models.registry import create
 from ..pipeline import Pipeline
 from ..progress import bar as progress_bar
-from .adapt import reference_features, session_ids, session_means
+from .adapt import ONLINE_ANCHORS, reference_features, session_ids, session_means
 from .augment import make_augmenter
 from .config import TrainConfig, schedule
 from .enhancer import EnhancerConfig, apply_enhancer, fit_enhancer, split_domains
@@ -288,8 +288,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     result = TrainResult(model=model, enhancer=E, classes=classes, spec=fs.spec, config=cfg,
                          enhancer_config=ecfg if cfg.enhance else None, history=history, metrics=metrics,
                          predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out,
-                         session_prior=_session_prior(raw_fs, x_all, tr_fit, sess, Y.cpu().numpy(), len(classes))
-                         if cfg.adapt == "online" else None)
+                         session_prior=_session_prior(raw_fs, x_all, tr_fit, sess, Y.cpu().numpy(), len(classes),
+                                                      cfg.seed) if cfg.adapt == "online" else None)
     if te is not None:
         ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess, teacher=teacher)
         metrics.update({k: v for k, v in ev.items() if k != "predictions"})
@@ -305,11 +305,13 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
 
 
 def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: np.ndarray,
-                   y: np.ndarray, num_classes: int) -> dict[str, np.ndarray]:
+                   y: np.ndarray, num_classes: int, seed: int = 0) -> dict[str, np.ndarray]:
     """The training statistics a served session starts from (:class:`waveman.features.session.RunningSession`):
     the mean input of ``rows`` as the model reads it (``x``, referenced); with a session-referenced SNR
-    channel, the mean per-row SNR histogram of the raw inputs; and the class templates, the mean
-    session-centred input of each class ``y`` (zeros for a class without rows)."""
+    channel, the mean per-row SNR histogram of the raw inputs; the class templates, the mean
+    session-centred input of each class ``y`` (zeros for a class without rows); and the anchors of the
+    runtime's self-training, :data:`~waveman.train.adapt.ONLINE_ANCHORS` session-centred rows and their
+    classes (a fixed draw per ``seed``; float16, as the bundle keeps them)."""
     f = raw.spec.features
     st = raw.spec.kind == "spectrum" and f.snr_reference != "none"
     hist = raw.x[rows, f.channels.index("ST")].sum(axis=2, dtype=np.float64).mean(0) if st else None
@@ -318,8 +320,10 @@ def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: n
     for c in range(num_classes):
         if (y == c).any():
             templates[c] = centred[y == c].mean(axis=0, dtype=np.float64)
+    pick = np.sort(np.random.default_rng(seed).permutation(len(rows))[:ONLINE_ANCHORS])
     return {"mean_input": x[rows].mean(axis=0, dtype=np.float64).astype(np.float32), "snr_histogram": hist,
-            "class_means": templates}
+            "class_means": templates, "anchor_inputs": centred[pick].astype(np.float16),
+            "anchor_labels": np.asarray(y, np.int64)[pick]}
 
 
 def _raw_source(dataset, fs: FeatureSet):
