@@ -18,11 +18,9 @@ from waveman.methods import method
 from waveman.models.registry import create
 from waveman.pipeline import Pipeline
 from waveman.radar.pointcloud import PointCloud
-from waveman.runtime.adapt import OnlineAdapter
 from waveman.train.config import TrainConfig
 from waveman.train.adapt import session_batchnorm
-from waveman.train.enroll import (ENROLL_ANCHOR_COPIES, ENROLL_L2, EnrolmentError, check_enrolment, enroll,
-                                  fit_recalibration)
+from waveman.train.enroll import ENROLL_L2, EnrolmentError, check_enrolment, enroll, fit_recalibration
 from waveman.train.fit import fit
 
 CLASSES = [*GESTURES, NONE]
@@ -145,48 +143,8 @@ def _person(n: int = 3, where: str = "P4", seed: int = 7):
     return [synth.instance(g, d, az, el, rng) for g in labels], labels
 
 
-def _prepared(base, inst, labels):
-    """The enrolment rows as served: one session of all of them, each counted as its true gesture."""
-    x = np.stack([base.featurize(f).x for f in inst])
-    s = base.new_session(10.0, capacity=len(x))
-    y = np.array([base.classes.index(g) for g in labels])
-    for row, label in zip(x, y):
-        s.add(row, int(label))
-    return s.prepare(x), y
-
-
-def test_enroll_adds_the_persons_repetitions_to_the_self_trainings_anchors(adaptive, tmp_path):
-    base, _ = adaptive
-    inst, labels = _person()
-    personal = enroll(base, inst, labels, user="U900")
-    n0 = len(base.session_prior["anchor_inputs"])
-    ax, ay = personal.session_prior["anchor_inputs"], personal.session_prior["anchor_labels"]
-    assert personal.calibration is None and len(ax) == len(ay) == n0 + ENROLL_ANCHOR_COPIES * len(inst)
-    np.testing.assert_array_equal(ax[:n0], base.session_prior["anchor_inputs"])  # the training rows kept
-    x, y = _prepared(base, inst, labels)
-    np.testing.assert_allclose(ax[n0:].astype(np.float32), np.repeat(x, ENROLL_ANCHOR_COPIES, 0), atol=2e-2)
-    assert list(ay[n0:]) == list(np.repeat(y, ENROLL_ANCHOR_COPIES))
-    e = personal.metadata["enrolment"]
-    assert e["method"] == "anchors" and e["user"] == "U900" and e["base_anchors"] == n0
-    assert e["repetitions"] == {g: 3 for g in GESTURES} and e["unusable"] == 0
-    assert "enrolment" not in base.metadata and len(base.session_prior["anchor_inputs"]) == n0  # untouched
-    for name, v in personal.model.state_dict().items():  # the model is the bundle's
-        np.testing.assert_array_equal(v.numpy(), base.model.state_dict()[name].numpy())
-    back = Pipeline.load(personal.save(tmp_path / "me.wvm"))
-    np.testing.assert_array_equal(back.session_prior["anchor_labels"], ay)
-    assert OnlineAdapter(back).self_training
-    # enrolling a personal bundle again replaces the person's rows, it does not pile them up
-    again = enroll(back, inst, labels, user="U901")
-    assert len(again.session_prior["anchor_inputs"]) == len(ax)
-    assert again.metadata["enrolment"]["user"] == "U901"
-
-
 def test_enroll_recalibrates_the_session_referenced_answers(adaptive, tmp_path):
     base, _ = adaptive
-    # a bundle without self-training anchors (made before them) is recalibrated
-    base = Pipeline(base.spec, base.model, base.classes, model_name=base.model_name, model_kwargs=base.model_kwargs,
-                    metadata=base.metadata, session_prior={k: v for k, v in base.session_prior.items()
-                                                           if not k.startswith("anchor")})
     inst, labels = _person()
     personal = enroll(base, inst, labels, user="U900")
     cal = personal.calibration
@@ -194,7 +152,12 @@ def test_enroll_recalibrates_the_session_referenced_answers(adaptive, tmp_path):
     assert cal["weight"].shape == (6, 6) and cal["bias"].shape == (6,)
     assert np.array_equal(cal["weight"][5], np.eye(6)[5]) and cal["bias"][5] == 0.0  # "none": no rows
     # the answers it was fitted on: one session of all the instances, with its BatchNorm statistics
-    x, y = _prepared(base, inst, labels)
+    x = np.stack([base.featurize(f).x for f in inst])
+    s = base.new_session(10.0, capacity=len(x))
+    y = np.array([base.classes.index(g) for g in labels])
+    for row, label in zip(x, y):  # each counted as the gesture it is (its class template)
+        s.add(row, int(label))
+    x = s.prepare(x)
     prob = base.probabilities(x, model=session_batchnorm(base.model, x, 10.0))
     y = np.array([base.classes.index(g) for g in labels])
     w, b = fit_recalibration(prob, y)
@@ -228,7 +191,7 @@ def test_enroll_drops_unusable_instances_and_counts_them(adaptive):
     bad = [PointCloud.empty(i) for i in range(12)]
     personal = enroll(base, [*inst, bad, []], [*labels, "wave", "push"], user="U900")
     assert personal.metadata["enrolment"]["unusable"] == 2
-    assert personal.metadata["enrolment"]["repetitions"] == {g: 4 for g in GESTURES}
+    assert personal.calibration["repetitions"] == {g: 4 for g in GESTURES}
     inst[0] = inst[1] = bad  # two of wave's four: two left
     with pytest.raises(EnrolmentError, match=r"2 of 20 enrolment instances were unusable \(.*\); .*wave 2"):
         enroll(base, inst, labels, user="U900")
@@ -272,8 +235,8 @@ def test_enroll_command_writes_a_personal_bundle(adaptive, tmp_path, capsys):
     assert main(["enroll", "--model", str(bundle), "--data", str(data), "--out", str(out)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 1 and "enrolled U900 (15 repetitions: wave 3, beckon 3" in lines[0]
-    assert "5 x each as anchors of the self-training" in lines[0]
-    assert Pipeline.load(out).metadata["enrolment"]["user"] == "U900"
+    assert "accuracy on the enrolment rows" in lines[0] and "->" in lines[0]
+    assert Pipeline.load(out).calibration["user"] == "U900"
     assert main(["enroll", "--model", str(bundle), "--data", str(data), "--out", str(out)]) == 2
     assert "exists; --force replaces it" in capsys.readouterr().err
     assert main(["enroll", "--model", str(bundle), "--data", str(data), "--out", str(out), "--force",

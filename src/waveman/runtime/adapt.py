@@ -230,10 +230,12 @@ class OnlineAdapter:
 
     def _self_train(self) -> None:
         """Fine-tune a copy of the trained model on the remembered segments of every live session, each
-        prepared with its session's statistics, labelled by the current copy (AdaBN on the session), the
-        most confident :data:`SELF_TRAIN_KEEP` of each answered class kept, together with the anchors;
-        two rounds (:func:`~waveman.train.adapt.self_train_pooled`, not class-balanced: a stream need not
-        show the gestures evenly). Every session's AdaBN copy is then made from it."""
+        prepared with its session's statistics and answered with AdaBN on the session, the most confident
+        :data:`SELF_TRAIN_KEEP` of each answered class kept, together with the anchors; two rounds, the
+        first labelled by the trained model, the second by the first's copy
+        (:func:`~waveman.train.adapt.self_train_pooled`, not class-balanced: a stream need not show the
+        gestures evenly). Each self-training starts afresh from the trained model, so no error of an
+        earlier one is fine-tuned on. Every session's AdaBN copy is then made from it."""
         with self._lock:
             groups: dict[int, list[np.ndarray]] = {}
             for i, x in self.memory:

@@ -1,15 +1,7 @@
 """Enrolment of a new person (``waveman enroll``): a few labelled repetitions of every gesture
-make a personal bundle for that person.
+recalibrate a bundle's answers for that person.
 
-A bundle the runtime self-trains (session-referenced inputs with labelled anchors, ``waveman train
---recipe real``) takes the person's repetitions as more anchors: referenced to one session of them,
-each repeated :data:`ENROLL_ANCHOR_COPIES` times, they join the training rows the adapter's
-self-training fine-tunes on (:mod:`waveman.runtime.adapt`), so the served copy learns this
-person's way of making each gesture while the training rows keep everyone else's. The model and
-its answers are otherwise the bundle's.
-
-Any other bundle is recalibrated: the model is left as it is, and its answers p (K,) on the
-person's repetitions fit a multinomial
+The model is left as it is. Its answers p (K,) on the person's repetitions fit a multinomial
 logistic recalibration of the log-probabilities (Platt scaling / matrix scaling; Guo et al.,
 ICML 2017, Sec. 4.2), shrunk towards the identity::
 
@@ -48,11 +40,6 @@ ENROLL_MIN_REPS = 3
 #: learns the 30 rows (100 % right on them at 0.03) and costs everyone else. More repetitions weigh
 #: more against the same prior.
 ENROLL_L2 = 1.0
-
-#: How many times each enrolment repetition joins the anchors of a self-training bundle (one value
-#: measured: streamed with ``--adapt online --enroll 3`` on the mHomeGes participants never trained
-#: on, 2.55-3 m, 73.0 % against 68.2 % with the recalibration; docs/results.md).
-ENROLL_ANCHOR_COPIES = 5
 
 #: Log-probabilities are taken of the answers clipped here (as :meth:`Pipeline.recalibrate` does).
 PROB_FLOOR = 1e-6
@@ -162,33 +149,14 @@ def _copy(pipeline: Pipeline, calibration: dict[str, Any] | None, metadata: dict
                     num_threads=pipeline.num_threads, session_prior=pipeline.session_prior, calibration=calibration)
 
 
-def _anchored(raw: Pipeline, x: np.ndarray, y: np.ndarray, user: str, enrolment: dict[str, Any]) -> Pipeline:
-    """``raw`` (no calibration) whose anchors gain the prepared enrolment rows ``x`` of classes ``y``,
-    each :data:`ENROLL_ANCHOR_COPIES` times; a personal bundle's own enrolment rows are replaced."""
-    prior = dict(raw.session_prior)
-    base = int(raw.metadata.get("enrolment", {}).get("base_anchors", len(prior["anchor_inputs"])))
-    prior["anchor_inputs"] = np.concatenate([prior["anchor_inputs"][:base],
-                                             np.repeat(x, ENROLL_ANCHOR_COPIES, axis=0).astype(np.float16)])
-    prior["anchor_labels"] = np.concatenate([prior["anchor_labels"][:base],
-                                             np.repeat(np.asarray(y, np.int64), ENROLL_ANCHOR_COPIES)])
-    metadata = {**raw.metadata, "enrolment": {**enrolment, "copies": ENROLL_ANCHOR_COPIES, "base_anchors": base}}
-    return Pipeline(raw.spec, raw.model, raw.classes, raw.enhancer, model_name=raw.model_name,
-                    model_kwargs=raw.model_kwargs, enhancer_kwargs=raw.enhancer_kwargs,
-                    confidence_threshold=raw.confidence_threshold, metadata=metadata, backend="torch",
-                    num_threads=raw.num_threads, session_prior=prior)
-
-
 def _accuracy(prob: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(prob.argmax(axis=1) == y)) if len(y) else float("nan")
 
 
 def enroll(pipeline: Pipeline, instances: Sequence, labels: Sequence[str], *, user: str,
            min_reps: int = ENROLL_MIN_REPS, prior_rows: float = 10.0, l2: float = ENROLL_L2) -> Pipeline:
-    """A personal copy of ``pipeline`` for ``user`` from ``instances`` (each a list of PointCloud
-    frames) of gestures ``labels``: for a bundle with self-training anchors, the instances as more
-    anchors (module docstring; ``metadata["enrolment"]["method"] == "anchors"``, with ``copies`` and
-    ``base_anchors``, the bundle's own, which a re-enrolment keeps); otherwise its answers
-    recalibrated on them (:func:`fit_recalibration`, ``"recalibration"``).
+    """A personal copy of ``pipeline`` whose answers are recalibrated on ``instances`` (each a list
+    of PointCloud frames) of gestures ``labels`` by ``user`` (:func:`fit_recalibration`).
 
     The answers are the served ones without any calibration the bundle has (re-enrolling replaces
     it): an adaptive bundle's inputs are referenced to one session of all the usable instances
@@ -198,8 +166,8 @@ def enroll(pipeline: Pipeline, instances: Sequence, labels: Sequence[str], *, us
     (``calibration["session_mean"]``: the runtime recalibrates only the sessions nearer to it than to
     the training statistics, :class:`~waveman.runtime.adapt.OnlineAdapter`). Unusable instances are
     dropped; too few usable repetitions left is an EnrolmentError saying how many were unusable. The
-    metadata gains an ``"enrolment"`` entry: user, repetitions, unusable, the method, l2, and the
-    accuracy on the enrolment rows before and (recalibrated) after.
+    metadata gains an ``"enrolment"`` entry: user, repetitions, unusable, l2, and the accuracy on the
+    enrolment rows before and after.
     """
     labels = [str(v) for v in labels]
     if len(labels) != len(instances):
@@ -228,18 +196,14 @@ def enroll(pipeline: Pipeline, instances: Sequence, labels: Sequence[str], *, us
         model = session_batchnorm(raw.model, x, prior_rows)
         session_mean = session.current_mean()  # the person's signature: which sessions are theirs
     prob = raw.probabilities(x, model=model)
+    w, b = fit_recalibration(prob, y, l2)
     reps = Counter(labels[i] for i in ok)
     repetitions = {g: int(reps.get(g, 0)) for g in pipeline.labels}
-    if raw.adaptive and raw.session_prior.get("anchor_inputs") is not None:
-        return _anchored(raw, x, y, user, {
-            "user": user, "repetitions": repetitions, "unusable": int(sum(bad.values())), "min_reps": int(min_reps),
-            "method": "anchors", "prior_rows": float(prior_rows), "accuracy_before": _accuracy(prob, y)})
-    w, b = fit_recalibration(prob, y, l2)
     calibration = {"weight": w, "bias": b, "user": user, "repetitions": repetitions, "l2": float(l2),
                    "session_mean": session_mean}
     personal = _copy(pipeline, calibration, pipeline.metadata)
     personal.metadata["enrolment"] = {
         "user": user, "repetitions": repetitions, "unusable": int(sum(bad.values())), "min_reps": int(min_reps),
-        "method": "recalibration", "l2": float(l2), "prior_rows": float(prior_rows) if raw.adaptive else None,
+        "l2": float(l2), "prior_rows": float(prior_rows) if raw.adaptive else None,
         "accuracy_before": _accuracy(prob, y), "accuracy_after": _accuracy(personal.recalibrate(prob), y)}
     return personal

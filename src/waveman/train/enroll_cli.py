@@ -14,17 +14,15 @@ from .enroll import ENROLL_L2, ENROLL_MIN_REPS, EnrolmentError, check_enrolment,
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("enroll", help="make a personal model bundle for one new person",
-                              description="Make a personal bundle, served like any other, from a few labelled "
-                                          "repetitions of every gesture by one person. A bundle of `waveman train "
-                                          "--recipe real` takes them as labelled anchors of the runtime's "
-                                          "self-training (`--adapt online`); any other bundle has its answers "
-                                          "recalibrated on them (p' = softmax(W log p + b), shrunk towards the "
-                                          "identity). The data is a WaveMan dataset (waveman collect or waveman "
+    p = subparsers.add_parser("enroll", help="recalibrate a model bundle's answers for one new person",
+                              description="Fit a recalibration of the bundle's answers (p' = softmax(W log p + b), "
+                                          "shrunk towards the identity) on a few labelled repetitions of every "
+                                          "gesture by one person, and write a personal bundle served like any "
+                                          "other. The data is a WaveMan dataset (waveman collect or waveman "
                                           "import) of that person alone: its rows of kind \"reject\" are left "
                                           "out, its participant column names the person.")
     p.add_argument("--model", required=True, metavar="BUNDLE",
-                   help="the model bundle (.wvm) to enrol into (a personal one is enrolled afresh: its enrolment "
+                   help="the model bundle (.wvm) to enrol into (a personal one is enrolled afresh: its calibration "
                         "is replaced)")
     p.add_argument("--data", required=True, metavar="PERSON.h5", help="the person's dataset (.h5)")
     p.add_argument("--out", required=True, metavar="PERSONAL.wvm",
@@ -69,9 +67,6 @@ def cmd_enroll(args: argparse.Namespace) -> int:
     e = personal.metadata["enrolment"]
     reps = ", ".join(f"{g} {n}" for g, n in e["repetitions"].items())
     unusable = f", {e['unusable']} unusable left out" if e["unusable"] else ""
-    how = (f"{e['copies']} x each as anchors of the self-training; the bundle answers them "
-           f"{100 * e['accuracy_before']:.1f} % right before it" if e["method"] == "anchors" else
-           f"recalibrated; accuracy on the enrolment rows {100 * e['accuracy_before']:.1f} % -> "
-           f"{100 * e['accuracy_after']:.1f} %")
-    print(f"{out}: enrolled {user} ({sum(e['repetitions'].values())} repetitions: {reps}{unusable}); {how}")
+    print(f"{out}: enrolled {user} ({sum(e['repetitions'].values())} repetitions: {reps}{unusable}); accuracy on "
+          f"the enrolment rows {100 * e['accuracy_before']:.1f} % -> {100 * e['accuracy_after']:.1f} %")
     return 0
