@@ -53,8 +53,9 @@ model-mhomeges: $(STAMP)
 	test -f data/twin.h5 || OMP_NUM_THREADS=1 $(BIN)/waveman simulate --preset mhomeges-twin --out data/twin.h5 --workers 2 --seed 0
 	test -f data/mhomeges-near.h5 || $(BIN)/waveman import mhomeges $(MHOMEGES) --out data/mhomeges-near.h5 \
 		--distances 1.2,1.35,1.5,1.65 --users $(MHOMEGES_TRAIN_USERS)
+	# 400 self-training anchors (not 500) keep the shipped bundle under 5 MB
 	OMP_NUM_THREADS=1 $(BIN)/waveman train --data data/twin.h5 --data data/mhomeges-near.h5 --recipe real --seed 0 \
-		--threads 1 --cache-dir runs/.features --out runs/mhomeges --publish src/waveman/assets/mhomeges.wvm
+		--anchors 400 --threads 1 --cache-dir runs/.features --out runs/mhomeges --publish src/waveman/assets/mhomeges.wvm
 
 # The robot bridge as one file that Python 3.8+ runs with nothing installed (copy it to the robot).
 BRIDGE ?= dist/waveman-robot.pyz

@@ -90,13 +90,13 @@ def main() -> int:
             fine_tune(pipe.model, x, prior["anchor_labels"], lr=5e-4, epochs=1)
 
     for name in ("none", "none-busy", "online", "online-training"):
+        if name == "online-training" and prior.get("anchor_inputs") is None:
+            continue  # a bundle without anchors does not self-train
         adapter = None
         if name.startswith("online"):
             adapter = OnlineAdapter(pipe, AdaptConfig(self_train_every=0) if name == "online-training" else None)
         trainer = threading.Thread(target=self_training, daemon=True) if name == "online-training" else None
         if trainer is not None:
-            if prior.get("anchor_inputs") is None:
-                continue
             trainer.start()
         rec = Recogniser(pipe, 0.1, cfg, DecisionConfig(), adapter)
         t = []

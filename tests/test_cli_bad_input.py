@@ -101,6 +101,7 @@ CASES = [
     ("serve --source replay:@tiny.h5 --key-file @missing.key", "missing.key"),
     ("serve --source replay:@tiny.h5 --key-file @dir", "dir"),
     ("serve --source replay:@tiny.h5 --udp nonsense --insecure", "HOST:PORT"),
+    ("train --data @tiny.h5 --out @out/t --anchors -1", "--anchors: give a number of rows >= 0"),
     ("serve --source replay:@tiny.h5 --insecure --fast --adapt online", "reads absolute inputs"),
     # enroll
     ("enroll --model @bundle.wvm --data @missing.h5 --out @x.wvm", "missing.h5"),

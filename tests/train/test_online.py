@@ -125,6 +125,23 @@ def test_an_online_model_makes_a_bundle_with_its_session_prior(online, features,
         TrainConfig.for_method("ours", adapt="online")
 
 
+def test_the_anchor_count_is_the_first_rows_of_one_draw_and_zero_keeps_none(features):
+    """``waveman train --anchors N``: fewer anchors are the first rows of the same draw (a finished run
+    given another count only re-draws them); 0 leaves them out, and the bundle adapts without
+    self-training."""
+    from waveman.train.fit import _session_prior
+
+    rows = np.flatnonzero(features.usable)[:60]
+    sess = np.asarray(features.meta["position"]).astype(str)
+    y = np.arange(len(rows)) % 3
+    many, few = (_session_prior(features, features.x, rows, sess, y, 3, seed=1, anchors=n) for n in (40, 25))
+    assert len(many["anchor_inputs"]) == 40 and len(few["anchor_inputs"]) == 25
+    assert {r.tobytes() for r in few["anchor_inputs"]} <= {r.tobytes() for r in many["anchor_inputs"]}
+    none = _session_prior(features, features.x, rows, sess, y, 3, seed=1, anchors=0)
+    assert "anchor_inputs" not in none and "anchor_labels" not in none
+    np.testing.assert_array_equal(none["class_means"], many["class_means"])
+
+
 class _Given:
     """A segment whose model input is already known (the adapter featurises through the pipeline)."""
 

@@ -15,11 +15,11 @@ from ..configio import ConfigError
 from ..io.dataset import open_dataset
 from ..io.sources import open_source
 from ..pipeline import load_pipeline
-from ..runtime.adapt import OnlineAdapter
 from ..radar.config import RadarConfig
 from ..robot.protocol import Sender, load_key, parse_address
 from ..ros2 import options as ros2_options
 from ..ros2.outputs import open_outputs
+from ..runtime.adapt import OnlineAdapter
 from ..runtime.segment import GestureSegmenter, load_segment_config
 from ..runtime.serve import DecisionConfig, Recogniser
 from ..scene.script import load_script

@@ -21,6 +21,7 @@ from ..labels import NONE
 from ..methods import METHODS, radar_spec
 from ..pipeline import Pipeline
 from ..progress import add_quiet_argument, drawing
+from .adapt import ONLINE_ANCHORS
 from .config import PRESETS, REAL_RECIPE, TrainConfig
 from .fit import fit, git_revision
 
@@ -71,6 +72,9 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: reproducible, leaves cores to the radar)")
     p.add_argument("--cache-dir", default=None, help="cache featurised datasets here (default: beside --out)")
+    p.add_argument("--anchors", type=int, default=ONLINE_ANCHORS,
+                   help=f"--recipe real: labelled training rows the bundle keeps for the runtime's self-training "
+                        f"(default {ONLINE_ANCHORS}, about 10 kB each); 0 serves without self-training")
     add_quiet_argument(p)
     p.add_argument("--publish", metavar="PATH.wvm", default=None,
                    help="also copy the bundle to PATH and write PATH's .provenance.json (command, dataset hash, "
@@ -86,6 +90,8 @@ def register(subparsers) -> None:
 
 
 def _train(args) -> int:
+    if args.anchors < 0:
+        raise ValueError(f"--anchors: give a number of rows >= 0, got {args.anchors}")
     out = Path(args.out)
     data = args.data[0]
     if len(args.data) > 1:  # one file of every sample, so features, enhancer and provenance see one dataset
@@ -125,7 +131,8 @@ def _train(args) -> int:
     spec = radar_spec(cfg.method, radar, cfg.align_method, real["channels"])
     feats = extract_features(ds, spec, cache_dir=cache, progress=progress)
     res = fit(feats, tr, method=name, test_idx=te, train_config=cfg, preset=args.preset, device=args.device,
-              out_dir=out, progress=progress, num_threads=args.threads, dataset=ds, sessions=sessions(ds.meta))
+              out_dir=out, progress=progress, num_threads=args.threads, dataset=ds, sessions=sessions(ds.meta),
+              anchors=args.anchors)
     m = res.metrics
     print(f"trained {name} ({recipe} recipe) on {train_pos} ({m['num_train']} samples) in {m['train_seconds']:.1f} s "
           f"({m['train_samples_per_s']:.0f} samples/s); final train accuracy {m['final_train_acc']:.3f}")

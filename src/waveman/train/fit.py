@@ -146,7 +146,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
         align_method: str | None = None, labels: Sequence[str] | None = None, device: str | None = "auto",
         out_dir: str | Path | None = None, progress: bool = True, num_threads: int | None = 2,
         train_config: TrainConfig | None = None, enhancer_config: EnhancerConfig | None = None,
-        dataset=None, cache_dir: str | Path | None = None, sessions=None, teacher=None) -> TrainResult:
+        dataset=None, cache_dir: str | Path | None = None, sessions=None, teacher=None,
+        anchors: int = ONLINE_ANCHORS) -> TrainResult:
     """Train one model and, if ``test_idx`` is given, evaluate it on those rows.
 
     ``data``: a :class:`FeatureSet` (preferred: featurise once, train many), a Dataset or a path
@@ -156,6 +157,8 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
     ``sessions`` (one id per row; needed with an ``adapt`` mode, and for features with
     ``snr_reference="session"``): see :mod:`waveman.train.adapt`.
     ``teacher`` (``adapt="co-pooled"``): another model's probabilities for the rows ``test_idx``, see :func:`evaluate`.
+    ``anchors`` (``adapt="online"``): the labelled training rows the bundle keeps for the runtime's
+    self-training; it does not change the model, so a finished run given another count only re-draws them.
     ``dataset`` (with the enhancer): the Dataset or file the features were made from; the enhancer's
     sparse domain is made from the raw clouds of training rows (:mod:`waveman.features.farther`), and
     only those rows are read. Default: ``data`` when it is one, else the file named by the features'
@@ -289,7 +292,7 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
                          enhancer_config=ecfg if cfg.enhance else None, history=history, metrics=metrics,
                          predictions={}, train_idx=tr_fit, data_source=fs.source, enhancer_log=elog, out_dir=out,
                          session_prior=_session_prior(raw_fs, x_all, tr_fit, sess, Y.cpu().numpy(), len(classes),
-                                                      cfg.seed) if cfg.adapt == "online" else None)
+                                                      cfg.seed, anchors) if cfg.adapt == "online" else None)
     if te is not None:
         ev = evaluate(result, fs, te, x=x_all, device=dev, sessions=sess, teacher=teacher)
         metrics.update({k: v for k, v in ev.items() if k != "predictions"})
@@ -305,13 +308,14 @@ def fit(data, train_idx=None, *, method: str = "ours", test_idx=None, seed: int 
 
 
 def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: np.ndarray,
-                   y: np.ndarray, num_classes: int, seed: int = 0) -> dict[str, np.ndarray]:
+                   y: np.ndarray, num_classes: int, seed: int = 0,
+                   anchors: int = ONLINE_ANCHORS) -> dict[str, np.ndarray]:
     """The training statistics a served session starts from (:class:`waveman.features.session.RunningSession`):
     the mean input of ``rows`` as the model reads it (``x``, referenced); with a session-referenced SNR
     channel, the mean per-row SNR histogram of the raw inputs; the class templates, the mean
     session-centred input of each class ``y`` (zeros for a class without rows); and the anchors of the
-    runtime's self-training, :data:`~waveman.train.adapt.ONLINE_ANCHORS` session-centred rows and their
-    classes (a fixed draw per ``seed``; float16, as the bundle keeps them)."""
+    runtime's self-training, ``anchors`` session-centred rows and their classes (a fixed draw per
+    ``seed``, the first rows of the same draw for fewer; float16, as the bundle keeps them)."""
     f = raw.spec.features
     st = raw.spec.kind == "spectrum" and f.snr_reference != "none"
     hist = raw.x[rows, f.channels.index("ST")].sum(axis=2, dtype=np.float64).mean(0) if st else None
@@ -320,10 +324,12 @@ def _session_prior(raw: FeatureSet, x: np.ndarray, rows: np.ndarray, sessions: n
     for c in range(num_classes):
         if (y == c).any():
             templates[c] = centred[y == c].mean(axis=0, dtype=np.float64)
-    pick = np.sort(np.random.default_rng(seed).permutation(len(rows))[:ONLINE_ANCHORS])
-    return {"mean_input": x[rows].mean(axis=0, dtype=np.float64).astype(np.float32), "snr_histogram": hist,
-            "class_means": templates, "anchor_inputs": centred[pick].astype(np.float16),
-            "anchor_labels": np.asarray(y, np.int64)[pick]}
+    prior = {"mean_input": x[rows].mean(axis=0, dtype=np.float64).astype(np.float32), "snr_histogram": hist,
+             "class_means": templates}
+    if anchors > 0:  # none: the bundle is served without self-training
+        pick = np.sort(np.random.default_rng(seed).permutation(len(rows))[:anchors])
+        prior.update(anchor_inputs=centred[pick].astype(np.float16), anchor_labels=np.asarray(y, np.int64)[pick])
+    return prior
 
 
 def _raw_source(dataset, fs: FeatureSet):
